@@ -1,0 +1,266 @@
+"""Recovery events and metrics of one trajectory, each differentiable.
+
+Events are zeros of real-valued condition functions g(omega) (DESIGN.md):
+
+==================  =========================================  ==========================
+event               condition g                                sign change
+==================  =========================================  ==========================
+local min of w1     w1' = m1 - k1 w2 w3 (000 eq. 4a)           - to +
+separatrix (t_sep)  dE_sep = H^2/2B - E (001 eq. 20b)          + to - (first)
+w3 = 0              w3                                         either (first)
+w2 = 0 after it     w2                                         either (first after w3=0)
+==================  =========================================  ==========================
+
+How: one solve saves every accepted step; the first bracketing step of each event is found
+by a vectorised sign test on the saved states, the root by bisection on the dense
+interpolant. Gradients come from one Newton step written with stop-gradients,
+
+    t* = sg(t_r) - g(y(sg(t_r); theta)) / sg(dg/dt),    dg/dt = grad g . f(y),
+
+whose value is t_r and whose derivative is the implicit-function-theorem derivative
+-(dg/dtheta)/(dg/dt). Several events therefore come from a single solve, each with
+correct gradients under ``grad``, ``jacfwd`` (with ``adjoint=diffrax.ForwardMode()``) and
+``vmap``. An event not found within the horizon is NaN with ``found = False``.
+
+Asymptotic metrics (after recovery, 001 secs. 4-5): with w1 ~ m1 (t - t_s) + periodic and
+dE_max(t) oscillating about dE_max(inf) with amplitude ~1/w1, both estimators below
+remove the leading periodic term analytically (integration by parts of the alpha-phi
+equations 001 eqs. 32-35) and average the result over the tail window:
+
+* alpha(inf) ~ alpha(t) + (m2 w3 - m3 w2)/(alpha w1),  dE_max = (BC/2A) alpha^2 (eq. 29);
+* t_s ~ t - (w1 - d1)/m1 with d1 = k1 (k2 w3^2 - k3 w2^2)/(4 k2 k3 w1) (from eq. 35).
+
+Their remaining error falls off as ~1/w1^2: for the paper cases at t_end = 200 s it is
+below 0.1 % for dE_max(inf) and 0.005 s for t_s (checked against 3000 s runs in the tests).
+``dE_max_final_spread`` reports the half range of the corrected samples in the window as
+an error indicator; a slow recovery late in the horizon shows up as a large spread.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike
+
+from .body import Spacecraft, delta_E_max, delta_E_sep
+from .dynamics import euler_rates
+from .simulate import SolverOptions, Trajectory, simulate
+
+__all__ = [
+    "RecoveryMetrics",
+    "recovery_metrics",
+    "metrics_from_trajectory",
+    "find_event",
+    "EventTime",
+]
+
+_BISECTION_ITERS = 52  # halves a step interval to below double-precision spacing
+
+
+class EventTime(eqx.Module):
+    """A located event: time [s] (NaN if not found), found flag, index of its step."""
+
+    t: Array
+    found: Array
+    index: Array
+
+
+def _crossing_mask(g: Array, direction: str) -> Array:
+    lo, hi = g[:-1], g[1:]
+    if direction == "down":  # + to -
+        return (lo > 0) & (hi <= 0)
+    if direction == "up":  # - to +
+        return (lo < 0) & (hi >= 0)
+    return ((lo > 0) & (hi <= 0)) | ((lo < 0) & (hi >= 0))
+
+
+def find_event(
+    traj: Trajectory,
+    cond,
+    direction: str = "either",
+    *,
+    after_index: ArrayLike | None = None,
+    after_time: ArrayLike | None = None,
+) -> EventTime:
+    """First zero of ``cond(omega)`` along ``traj`` with the given sign ``direction``
+    ('down' = + to -, 'up' = - to +, 'either'), optionally only in steps after
+    ``after_index`` and roots after ``after_time`` [s]. Differentiable (module docstring).
+    """
+    ts, ys = traj.ts, traj.ys
+    valid = jnp.isfinite(ts)
+    safe_ys = jnp.where(valid[:, None], ys, ys[0])
+    g = jax.vmap(cond)(safe_ys)
+    g = jnp.where(valid, g, jnp.nan)  # NaN compares False: no crossing into padding
+    mask = _crossing_mask(g, direction)
+    idx = jnp.arange(mask.shape[0])
+    if after_index is not None:
+        mask = mask & (idx >= after_index)
+    if after_time is not None:
+        mask = mask & (ts[1:] > after_time)
+    found = jnp.any(mask)
+    i = jnp.argmax(mask)
+    t_lo = jax.lax.stop_gradient(ts[i])
+    t_hi = jax.lax.stop_gradient(jnp.where(found, ts[i + 1], ts[i]))
+    if after_time is not None:
+        t_lo = jnp.maximum(t_lo, jax.lax.stop_gradient(jnp.where(found, after_time, t_lo)))
+    g_lo = jax.lax.stop_gradient(cond(traj.evaluate(t_lo)))
+
+    def bisect(_, bracket):
+        a, b, ga = bracket
+        m = 0.5 * (a + b)
+        gm = cond(traj.evaluate(m))
+        same = jnp.sign(gm) == jnp.sign(ga)
+        return jnp.where(same, m, a), jnp.where(same, b, m), jnp.where(same, gm, ga)
+
+    a, b, _ = jax.lax.fori_loop(
+        0, _BISECTION_ITERS, bisect, (t_lo, t_hi, g_lo)
+    )
+    t_root = jax.lax.stop_gradient(0.5 * (a + b))
+
+    # Newton step with stop-gradients: value t_root, derivative by the implicit function
+    # theorem. dg/dt uses the exact vector field, not the interpolant.
+    y_root = traj.evaluate(t_root)
+    y_sg = jax.lax.stop_gradient(y_root)
+    f = euler_rates(
+        jax.lax.stop_gradient(traj.inertia), jax.lax.stop_gradient(traj.torque), y_sg
+    )
+    _, dgdt = jax.jvp(cond, (y_sg,), (f,))
+    dgdt = jax.lax.stop_gradient(dgdt)
+    usable = found & (dgdt != 0)
+    safe_dgdt = jnp.where(usable, dgdt, 1.0)
+    t_star = t_root - jnp.where(usable, cond(y_root) / safe_dgdt, 0.0)
+    return EventTime(t=jnp.where(found, t_star, jnp.nan), found=found, index=i)
+
+
+class RecoveryMetrics(eqx.Module):
+    """Recovery events and metrics of one trajectory (all times in s, rates in rad/s,
+    energies in N m). NaN marks an event that did not occur within the horizon.
+
+    The motion class follows from these in :mod:`flatspin_jax.classify`. ``ok`` is False
+    if the solver failed, the inertias are invalid or the initial state is not about the
+    major axis (dE_sep(0) <= 0).
+    """
+
+    t_first_min_w1: Array
+    w1_first_min: Array
+    t_second_min_w1: Array
+    t_sep: Array
+    w1_at_sep: Array
+    t_w3_zero: Array
+    t_w2_zero: Array
+    t_s: Array
+    dE_max_initial: Array
+    dE_max_final: Array
+    dE_max_final_spread: Array
+    dE_max_end: Array
+    recovered: Array
+    n_steps: Array
+    ok: Array
+
+
+def _safe_div(num, den, ok):
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), jnp.nan)
+
+
+def metrics_from_trajectory(
+    craft: Spacecraft, traj: Trajectory, *, tail_fraction: float = 0.1, tail_samples: int = 256
+) -> RecoveryMetrics:
+    """Events and asymptotic metrics of a solved trajectory (module docstring)."""
+    inertia, torque = traj.inertia, traj.torque
+    m = torque / inertia
+    k1, k2, k3 = craft.k1, craft.k2, craft.k3
+
+    def w1_rate(y):
+        return euler_rates(inertia, torque, y)[0]
+
+    def sep(y):
+        return delta_E_sep(craft, y)
+
+    first_min = find_event(traj, w1_rate, "up")
+    second_min = find_event(traj, w1_rate, "up", after_index=first_min.index + 1)
+    second_min = EventTime(
+        t=jnp.where(first_min.found, second_min.t, jnp.nan),
+        found=first_min.found & second_min.found,
+        index=second_min.index,
+    )
+    crossing = find_event(traj, sep, "down")
+    w3_zero = find_event(traj, lambda y: y[2], "either")
+    w2_zero = find_event(traj, lambda y: y[1], "either", after_index=w3_zero.index,
+                         after_time=jnp.where(w3_zero.found, w3_zero.t, 0.0))
+    w2_zero = EventTime(
+        t=jnp.where(w3_zero.found, w2_zero.t, jnp.nan),
+        found=w3_zero.found & w2_zero.found,
+        index=w2_zero.index,
+    )
+
+    def value_at(ev):
+        t = jnp.where(ev.found, ev.t, 0.0)
+        return jnp.where(ev.found, traj.evaluate(t)[0], jnp.nan)
+
+    # Tail window [t_end (1 - f), t_end]: analytic removal of the leading periodic term,
+    # then a plain average (module docstring).
+    t_end = traj.t_end
+    tw = jnp.linspace(t_end * (1.0 - tail_fraction), t_end, tail_samples)
+    yw = jax.vmap(traj.evaluate)(tw)
+    w1, w2, w3 = yw[:, 0], yw[:, 1], yw[:, 2]
+    dE_raw = delta_E_max(craft, yw)
+    alpha = jnp.sqrt(2.0 * craft.A * dE_raw / (craft.B * craft.C))
+    spun_up = (w1 > 0) & (alpha > 0)
+    alpha_c = alpha + jnp.where(
+        spun_up, (m[1] * w3 - m[2] * w2) / jnp.where(spun_up, alpha * w1, 1.0), 0.0
+    )
+    dE_c = (craft.B * craft.C / (2.0 * craft.A)) * alpha_c**2
+    recovered = crossing.found
+    dE_final = jnp.mean(dE_c)
+    spread = 0.5 * (jnp.max(dE_c) - jnp.min(dE_c))
+
+    d1 = jnp.where(
+        w1 > 0, k1 * (k2 * w3**2 - k3 * w2**2) / (4.0 * k2 * k3 * jnp.where(w1 > 0, w1, 1.0)), 0.0
+    )
+    has_m1 = m[0] > 0
+    t_s = jnp.mean(tw - _safe_div(w1 - d1, m[0], has_m1))
+    t_s = jnp.where(recovered & has_m1, t_s, jnp.nan)
+
+    ok = traj.ok & craft.is_valid() & (delta_E_sep(craft, traj.ys[0]) > 0)
+
+    return RecoveryMetrics(
+        t_first_min_w1=first_min.t,
+        w1_first_min=value_at(first_min),
+        t_second_min_w1=second_min.t,
+        t_sep=crossing.t,
+        w1_at_sep=value_at(crossing),
+        t_w3_zero=w3_zero.t,
+        t_w2_zero=w2_zero.t,
+        t_s=t_s,
+        dE_max_initial=delta_E_max(craft, traj.ys[0]),
+        dE_max_final=jnp.where(recovered, dE_final, jnp.nan),
+        dE_max_final_spread=jnp.where(recovered, spread, jnp.nan),
+        dE_max_end=delta_E_max(craft, traj.evaluate(t_end)),
+        recovered=recovered,
+        n_steps=traj.n_steps,
+        ok=ok,
+    )
+
+
+@eqx.filter_jit
+def recovery_metrics(
+    craft: Spacecraft,
+    omega0: ArrayLike,
+    torque: ArrayLike,
+    *,
+    t_end: ArrayLike = 200.0,
+    options: SolverOptions = SolverOptions(),
+    tail_fraction: float = 0.1,
+    tail_samples: int = 256,
+) -> RecoveryMetrics:
+    """Simulate one recovery and return its :class:`RecoveryMetrics`.
+
+    Differentiable in ``craft``, ``omega0`` and ``torque`` [N m]; vmap it for batches.
+    For forward mode (``jax.jacfwd``) pass ``options=SolverOptions(adjoint=
+    diffrax.ForwardMode())``.
+    """
+    traj = simulate(craft, omega0, torque, t_end=t_end, options=options)
+    return metrics_from_trajectory(
+        craft, traj, tail_fraction=tail_fraction, tail_samples=tail_samples
+    )
