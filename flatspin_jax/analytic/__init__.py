@@ -1,0 +1,9 @@
+"""Closed forms of the two seed papers, one module per paper.
+
+* :mod:`.minor_axis` - paper 000 (torque on the minor axis x: first integrals, the
+  pendulum in u, the critical torque T1*);
+* :mod:`.equatorial` - paper 001 (equatorial torque: averaged rates, the alpha-phi
+  system, Fresnel asymptotics of dE_max).
+"""
+
+# submodules are imported explicitly: from flatspin_jax.analytic import minor_axis

@@ -1,0 +1,357 @@
+"""The ``flatspin`` command. SI units throughout; ``--json`` for scripting.
+
+Subcommands
+-----------
+``critical``  critical minor-axis torque T1* of a flat spin or nutated state (000 eqs. 25-27)
+``simulate``  one recovery under a constant body-fixed torque: events, class, dE_max(inf)
+``demo``      the papers' craft at 5 rpm: T1*, then the recoveries of 001 Table 1, figures
+
+Bad input exits with status 2 and one line on stderr naming the bad value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+DEFAULT_INERTIA = (200.0, 300.0, 400.0)
+DEFAULT_SPIN_RPM = 5.0
+DEFAULT_T_END = 200.0
+
+
+class CLIError(Exception):
+    """A user error: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage block
+        raise CLIError(message)
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def _add_body_args(p):
+    p.add_argument("--inertia", nargs=3, type=_finite_float, metavar=("A", "B", "C"),
+                   default=list(DEFAULT_INERTIA),
+                   help="principal inertias A < B < C [kg m^2] (default 200 300 400)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--spin-rpm", type=_finite_float, metavar="S",
+                   help="pure flat spin about +z at S rpm (default 5; negative S spins about -z)")
+    g.add_argument("--omega0", nargs=3, type=_finite_float, metavar=("W1", "W2", "W3"),
+                   help="explicit initial body rates [rad/s]")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a summary")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="flatspin", description=__doc__.split("\n\n")[0],
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+
+    p = sub.add_parser("critical", help="critical torque T1* on the minor axis (paper 000)")
+    _add_body_args(p)
+
+    p = sub.add_parser("simulate", help="simulate one recovery and report its events")
+    p.add_argument("--torque", nargs="+", type=_finite_float, required=True,
+                   metavar="T", help="T1 T2 [T3] body-fixed torque [N m]")
+    _add_body_args(p)
+    p.add_argument("--t-end", type=_finite_float, default=DEFAULT_T_END, metavar="S",
+                   help="horizon [s] (default 200)")
+    p.add_argument("--plot", metavar="FILE", help="write w1,w2,w3 and dE_max vs time (PNG)")
+
+    p = sub.add_parser("demo", help="the papers' example: T1*, 001 Table 1 recoveries, figures")
+    _add_body_args(p)
+    p.add_argument("--out", default="flatspin_demo", metavar="DIR",
+                   help="folder for the figures (default ./flatspin_demo)")
+    return parser
+
+
+# -- shared set-up -----------------------------------------------------------------------
+
+
+def _setup_jax():
+    # The CLI owns its process, so it may choose the precision: float64 to match the papers.
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+
+
+def _craft_and_state(args):
+    from .body import Spacecraft
+    from .states import explicit_state, flat_spin
+
+    try:
+        craft = Spacecraft(*args.inertia)
+    except ValueError as err:
+        raise CLIError(f"--inertia: {err}") from None
+    if args.omega0 is not None:
+        try:
+            omega0 = explicit_state(args.omega0)
+        except ValueError as err:
+            raise CLIError(f"--omega0: {err}") from None
+        label = "omega0 = ({:g}, {:g}, {:g}) rad/s".format(*args.omega0)
+    else:
+        rpm = DEFAULT_SPIN_RPM if args.spin_rpm is None else args.spin_rpm
+        if rpm == 0:
+            raise CLIError("--spin-rpm: spin rate is zero: there is no flat spin to recover")
+        omega0 = flat_spin(spin_rpm=abs(rpm), axis=1 if rpm > 0 else -1)
+        label = f"pure flat spin {abs(rpm):g} rpm about {'+' if rpm > 0 else '-'}z"
+    from .body import delta_E_sep
+
+    if not float(delta_E_sep(craft, omega0)) > 0:
+        raise CLIError(
+            "initial state is not a spin about the major axis z (dE_sep = H^2/2B - E <= 0): "
+            "nothing to recover"
+        )
+    return craft, omega0, label
+
+
+def _num(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _emit(args, payload: dict, lines: list[str]):
+    if args.json:
+        print(json.dumps(payload, indent=2, allow_nan=False))
+    else:
+        print("\n".join(lines))
+
+
+# -- critical ----------------------------------------------------------------------------
+
+
+def critical_report(craft, omega0) -> dict:
+    """T1*, u*, dE, Omega_c^2, I_ref, u_sep, mu1* of a state about z (000 eqs. 17-28)."""
+    import jax.numpy as jnp
+
+    from .analytic import minor_axis
+    from .body import delta_E_max, h_squared
+
+    T1_star, u_star = minor_axis.critical_torque(craft, omega0)
+    omega0 = jnp.asarray(omega0)
+    pure = bool(omega0[0] == 0) and bool(omega0[1] == 0)
+    u_sep = minor_axis.u_sep(craft, omega0[2], T1_star) if pure else None
+    # 001 eq. (24): mu1* = m1*/Omega0^2 with Omega0 = H0/C (= w30 for a pure flat spin).
+    Omega0 = jnp.sqrt(h_squared(craft, omega0)) / craft.C
+    return {
+        "T1_star": _num(T1_star),
+        "u_star_deg": _num(jnp.degrees(u_star)),
+        "delta_E_max": _num(delta_E_max(craft, omega0)),
+        "Omega_c2": _num(minor_axis.Omega_c2(craft, omega0, T1_star)),
+        "I_ref": _num(craft.I_ref),
+        "u_sep_deg": None if u_sep is None else _num(jnp.degrees(u_sep)),
+        "mu1_star": _num(T1_star / craft.A / Omega0**2),
+        "sufficient_T1": _num(minor_axis.sufficient_torque(craft, omega0)),
+    }
+
+
+def _critical_lines(r: dict, label: str, inertia) -> list[str]:
+    lines = [
+        "Critical torque on the minor axis x (paper 000, eqs. 25-27)",
+        "  spacecraft A, B, C = {:g}, {:g}, {:g} kg m^2; {}".format(*inertia, label),
+        f"  T1*              {r['T1_star']:.4f} N m   (T1 above this recovers in the first"
+        " nutation revolution)",
+        f"  u* (w1 = 0)      {r['u_star_deg']:.2f} deg",
+        f"  dE_max = dE      {r['delta_E_max']:.3f} N m (constant under T1 alone, eq. 10b)",
+        f"  Omega_c^2(T1*)   {r['Omega_c2']:.5f} rad^2/s^2 (eq. 17)",
+        f"  I_ref            {r['I_ref']:.3f} kg m^2 (eq. 21)",
+        f"  sufficient T1    {r['sufficient_T1']:.3f} N m (bound of eq. 22)",
+        f"  mu1* = m1*/Om0^2 {r['mu1_star']:.5f} (001 eq. 24)",
+    ]
+    if r["u_sep_deg"] is not None:
+        lines.append(f"  u_sep            {r['u_sep_deg']:.2f} deg (separatrix crossing, eq. 28b)")
+    return lines
+
+
+def cmd_critical(args) -> int:
+    craft, omega0, label = _craft_and_state(args)
+    r = critical_report(craft, omega0)
+    payload = {"inertia": list(args.inertia), "omega0": [float(x) for x in omega0], **r}
+    _emit(args, payload, _critical_lines(r, label, args.inertia))
+    return 0
+
+
+# -- simulate ----------------------------------------------------------------------------
+
+_EVENT_KEYS = ["t_first_min_w1", "w1_first_min", "t_sep", "w1_at_sep", "t_w3_zero",
+               "t_w2_zero", "t_s", "dE_max_initial", "dE_max_final"]
+
+
+def _options_for(t_end: float):
+    from .simulate import SolverOptions
+
+    # Steps grow ~ t^2 after recovery (w1 grows linearly, the nutation frequency with it).
+    steps = int(min(2_000_000, 8192 * max(1.0, (t_end / 200.0) ** 2)))
+    return SolverOptions(max_steps=steps)
+
+
+def simulate_report(craft, omega0, torque, t_end: float):
+    """Run one recovery; return (json payload, metrics, trajectory)."""
+    import jax
+
+    from .classify import motion_name
+    from .events import metrics_from_trajectory
+    from .simulate import simulate
+
+    t0 = time.perf_counter()
+    traj = simulate(craft, omega0, torque, t_end=t_end, options=_options_for(t_end))
+    m = jax.block_until_ready(metrics_from_trajectory(craft, traj))
+    elapsed = time.perf_counter() - t0
+    if not bool(traj.ok):
+        raise RuntimeError(
+            f"integration failed before t_end = {t_end:g} s ({int(m.n_steps)} steps); "
+            "try a shorter --t-end"
+        )
+    payload = {"motion": motion_name(m)}
+    payload.update({k: _num(getattr(m, k)) for k in _EVENT_KEYS})
+    payload.update({
+        "t_second_min_w1": _num(m.t_second_min_w1),
+        "dE_max_final_spread": _num(m.dE_max_final_spread),
+        "dE_max_end": _num(m.dE_max_end),
+        "torque": [float(x) for x in torque],
+        "inertia": [float(craft.A), float(craft.B), float(craft.C)],
+        "omega0": [float(x) for x in omega0],
+        "t_end": float(t_end),
+        "n_steps": int(m.n_steps),
+        "elapsed_s": round(elapsed, 3),
+    })
+    return payload, m, traj
+
+
+def _fmt(x, unit, fmt="{:.3f}"):
+    return "--" if x is None else fmt.format(x) + f" {unit}"
+
+
+def _simulate_lines(p: dict, label: str) -> list[str]:
+    T = p["torque"]
+    explain = {
+        "fast_recovery": "separatrix crossed within the first nutation revolution",
+        "slow_recovery": "separatrix crossed after more than one nutation revolution",
+        "no_recovery": f"still spinning about the major axis z after {p['t_end']:g} s",
+    }[p["motion"]]
+    return [
+        "Flat-spin recovery under T = ({:g}, {:g}, {:g}) N m".format(*T),
+        "  spacecraft A, B, C = {:g}, {:g}, {:g} kg m^2; {}".format(*p["inertia"], label),
+        f"  motion             {p['motion']}  ({explain})",
+        f"  first min of w1    {_fmt(p['t_first_min_w1'], 's')}   w1 = "
+        f"{_fmt(p['w1_first_min'], 'rad/s', '{:.4f}')}",
+        f"  separatrix t_sep   {_fmt(p['t_sep'], 's')}   w1 = "
+        f"{_fmt(p['w1_at_sep'], 'rad/s', '{:.4f}')}",
+        f"  first w3 = 0       {_fmt(p['t_w3_zero'], 's')}",
+        f"  next w2 = 0        {_fmt(p['t_w2_zero'], 's')}",
+        f"  secular line t_s   {_fmt(p['t_s'], 's')}   (w1 ~ m1 (t - t_s))",
+        f"  dE_max initial     {_fmt(p['dE_max_initial'], 'N m', '{:.4f}')}",
+        f"  dE_max(inf)        {_fmt(p['dE_max_final'], 'N m', '{:.4f}')}"
+        + ("" if p["dE_max_final_spread"] is None
+           else f"   (+- {p['dE_max_final_spread']:.2g} in the tail window)"),
+    ]
+
+
+def _plot(traj, craft, p: dict, path: str, title: str):
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from .body import delta_E_max
+    from .plots import plot_recovery
+
+    ts = jnp.linspace(0.0, p["t_end"], 6000)
+    ys = jax.vmap(traj.evaluate)(ts)
+    dE = delta_E_max(craft, ys)
+    fig = plot_recovery(np.asarray(ts), np.asarray(ys), np.asarray(dE), p, title=title,
+                        path=path, dE_max_final=p["dE_max_final"], t_s=p["t_s"],
+                        m1=p["torque"][0] / float(craft.A))
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def _torque_arg(values):
+    if len(values) not in (2, 3):
+        raise CLIError(f"--torque needs 2 or 3 values (T1 T2 [T3]) [N m], got {len(values)}")
+    import jax.numpy as jnp
+
+    return jnp.asarray(list(values) + [0.0] * (3 - len(values)), dtype=float)
+
+
+def cmd_simulate(args) -> int:
+    torque = _torque_arg(args.torque)
+    if not args.t_end > 0:
+        raise CLIError(f"--t-end must be positive [s], got {args.t_end:g}")
+    craft, omega0, label = _craft_and_state(args)
+    p, m, traj = simulate_report(craft, omega0, torque, args.t_end)
+    if args.plot:
+        _plot(traj, craft, p, args.plot, "Recovery under T = ({:g}, {:g}, {:g}) N m".format(
+            *p["torque"]))
+        p["plot"] = args.plot
+    lines = _simulate_lines(p, label)
+    if args.plot:
+        lines.append(f"  figure             {args.plot}")
+    _emit(args, p, lines)
+    return 0
+
+
+# -- demo --------------------------------------------------------------------------------
+
+
+def cmd_demo(args) -> int:
+    craft, omega0, label = _craft_and_state(args)
+    os.makedirs(args.out, exist_ok=True)
+    crit = critical_report(craft, omega0)
+    lines = _critical_lines(crit, label, args.inertia) + [""]
+    runs = {}
+    cases = [
+        ("t1_only_just_above_critical", (1.005 * crit["T1_star"], 0.0, 0.0)),
+        ("equatorial_10_minus_10", (10.0, -10.0, 0.0)),
+    ]
+    for name, T in cases:
+        torque = _torque_arg(T)
+        p, m, traj = simulate_report(craft, omega0, torque, DEFAULT_T_END)
+        path = os.path.join(args.out, f"recovery_{name}.png")
+        _plot(traj, craft, p, path, "Recovery under T = ({:.4g}, {:.4g}, {:.4g}) N m".format(*T))
+        p["plot"] = path
+        runs[name] = p
+        lines += _simulate_lines(p, label) + [f"  figure             {path}", ""]
+    lines.append("A torque with T2 < 0 recovers below T1* and leaves a much smaller residual "
+                 "dE_max (001 sec. 4).")
+    _emit(args, {"critical": crit, "recoveries": runs, "out": args.out}, lines)
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.version:
+            from . import __version__
+
+            print(__version__)
+            return 0
+        if args.command is None:
+            raise CLIError("choose a subcommand: critical, simulate or demo (see flatspin -h)")
+        _setup_jax()
+        return {"critical": cmd_critical, "simulate": cmd_simulate, "demo": cmd_demo}[
+            args.command](args)
+    except CLIError as err:
+        print(f"flatspin: error: {err}", file=sys.stderr)
+        return 2
+    except RuntimeError as err:
+        print(f"flatspin: error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
