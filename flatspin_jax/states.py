@@ -69,6 +69,10 @@ def flat_spin(*, spin_rpm: float | None = None, spin_rad_s=None, axis: int = +1)
 def nutated_state(craft: Spacecraft, H0, nu, phase) -> Array:
     """State with angular momentum H0 [N m s], nutation nu [rad] about +z, phase [rad].
 
+    ``nu`` is the *maximum* nutation angle of the torque-free motion (000 Table 1's
+    nu_MAX), the angle between H and z at phases 0 and 180 deg; at other phases the
+    instantaneous angle is smaller (case C/D of 000 Table 1 at nu_MAX = 20 deg: 11.4 deg).
+
     The energy is fixed by (H0, nu) through 000 eq. (30a),
     E0 = H0^2/2 (sin^2 nu / B + cos^2 nu / C), i.e. by dE_min = E0 - H0^2/2C. The torque-free
     polhode about z at that energy projects on (w1, w2) as the ellipse
@@ -97,7 +101,10 @@ def nutation_case(craft: Spacecraft, H0, nu_deg: float, case: str) -> Array:
         raise ValueError(f"nutation case must be one of A, B, C, D, got {case!r}")
     if not 0.0 <= float(nu_deg) < 90.0:
         raise ValueError(f"nutation angle must lie in [0, 90) deg, got {nu_deg}")
-    return nutated_state(craft, H0, math.radians(nu_deg), math.radians(NUTATION_CASES[key]))
+    w = nutated_state(craft, H0, math.radians(nu_deg), math.radians(NUTATION_CASES[key]))
+    # sin(pi), cos(pi/2) are ~1e-17, not 0: make the paper's exact zeros exact.
+    zero_axis = 0 if key in "AB" else 1
+    return w.at[zero_axis].set(0.0)
 
 
 def explicit_state(omega: ArrayLike) -> Array:
