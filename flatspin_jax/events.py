@@ -163,6 +163,7 @@ def _safe_div(num, den, ok):
     return jnp.where(ok, num / jnp.where(ok, den, 1.0), jnp.nan)
 
 
+@eqx.filter_jit
 def metrics_from_trajectory(
     craft: Spacecraft, traj: Trajectory, *, tail_fraction: float = 0.1, tail_samples: int = 256
 ) -> RecoveryMetrics:
