@@ -20,6 +20,7 @@ from .body import (
     nutation_angle_z as nutation_angle_z,
 )
 from .classify import MOTION_NAMES as MOTION_NAMES, motion_code as motion_code, motion_name as motion_name
+from . import analytic as analytic
 from .dynamics import euler_rates as euler_rates
 from .events import RecoveryMetrics as RecoveryMetrics, recovery_metrics as recovery_metrics
 from .simulate import SolverOptions as SolverOptions, Trajectory as Trajectory, simulate as simulate

@@ -6,4 +6,4 @@
   system, Fresnel asymptotics of dE_max).
 """
 
-# submodules are imported explicitly: from flatspin_jax.analytic import minor_axis
+from . import equatorial as equatorial, minor_axis as minor_axis
