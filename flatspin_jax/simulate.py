@@ -21,23 +21,33 @@ __all__ = ["simulate", "Trajectory", "SolverOptions"]
 class SolverOptions(eqx.Module):
     """Numerical options of :func:`simulate`.
 
-    Defaults (float64): Dopri8 (8th order, 7th-order dense output) with a PID controller at
-    rtol = 1e-10, atol = 1e-12 rad/s. ``max_steps`` bounds the saved-step buffer; 200 s of
-    the paper craft at |T| = 40 N m takes about 4000 steps. For float32 batch studies use
-    ``rtol=1e-6, atol=1e-7``.
+    Dopri8 (8th order, 7th-order dense output) with a PID controller. Tolerances left at
+    None follow the dtype of the state: rtol = 1e-10, atol = 1e-12 rad/s in float64 (event
+    times then agree with scipy DOP853 at rtol 1e-12 to ~1e-8 s); rtol = 1e-6, atol = 1e-8
+    rad/s in float32 (event times to ~1e-3 s, see tests). ``max_steps`` bounds the
+    saved-step buffer; 200 s of the paper craft at |T| = 56 N m takes about 4500 steps.
     """
 
     solver: diffrax.AbstractSolver = eqx.field(static=True, default_factory=diffrax.Dopri8)
-    rtol: float = eqx.field(static=True, default=1e-10)
-    atol: float = eqx.field(static=True, default=1e-12)
+    rtol: float | None = eqx.field(static=True, default=None)
+    atol: float | None = eqx.field(static=True, default=None)
     max_steps: int = eqx.field(static=True, default=8192)
     adjoint: diffrax.AbstractAdjoint = eqx.field(
         static=True, default_factory=diffrax.RecursiveCheckpointAdjoint
     )
 
+    def tolerances(self, dtype) -> tuple[float, float]:
+        """(rtol, atol) for states of ``dtype``."""
+        double = jnp.finfo(dtype).bits >= 64
+        rtol = self.rtol if self.rtol is not None else (1e-10 if double else 1e-6)
+        atol = self.atol if self.atol is not None else (1e-12 if double else 1e-8)
+        return rtol, atol
+
     def __check_init__(self):
-        if not (0 < self.rtol < 1) or not (self.atol > 0):
-            raise ValueError(f"need 0 < rtol < 1 and atol > 0, got rtol={self.rtol}, atol={self.atol}")
+        if self.rtol is not None and not 0 < self.rtol < 1:
+            raise ValueError(f"need 0 < rtol < 1, got rtol={self.rtol}")
+        if self.atol is not None and not self.atol > 0:
+            raise ValueError(f"need atol > 0, got atol={self.atol}")
         if int(self.max_steps) < 16:
             raise ValueError(f"max_steps must be >= 16, got {self.max_steps}")
 
@@ -86,6 +96,7 @@ def simulate(
     inertia = craft.inertia.astype(dtype)
     torque = jnp.asarray(torque).astype(dtype)
     t_end = jnp.asarray(t_end, dtype=dtype)
+    rtol, atol = options.tolerances(dtype)
     sol = diffrax.diffeqsolve(
         euler_term(),
         options.solver,
@@ -95,7 +106,7 @@ def simulate(
         y0=omega0,
         args=(inertia, torque),
         saveat=diffrax.SaveAt(t0=True, steps=True, dense=True),
-        stepsize_controller=diffrax.PIDController(rtol=options.rtol, atol=options.atol),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
         max_steps=options.max_steps,
         adjoint=options.adjoint,
         throw=False,
