@@ -91,10 +91,18 @@ def simulate(
     check ``Trajectory.ok``.
     """
     omega0 = jnp.asarray(omega0)
+    torque = jnp.asarray(torque)
+    # Shapes are static: check them at trace time (STYLE 5, first tier).
+    if omega0.shape != (3,):
+        raise ValueError(f"omega0 needs 3 components (w1, w2, w3) [rad/s], got shape {omega0.shape}")
+    if torque.shape == (2,):  # (T1, T2): an equatorial torque, T3 = 0
+        torque = jnp.concatenate([torque, jnp.zeros((1,), torque.dtype)])
+    if torque.shape != (3,):
+        raise ValueError(f"torque needs 2 or 3 components (T1, T2[, T3]) [N m], got shape {torque.shape}")
     dtype = jnp.result_type(omega0, craft.A, float)
     omega0 = omega0.astype(dtype)
     inertia = craft.inertia.astype(dtype)
-    torque = jnp.asarray(torque).astype(dtype)
+    torque = torque.astype(dtype)
     t_end = jnp.asarray(t_end, dtype=dtype)
     rtol, atol = options.tolerances(dtype)
     sol = diffrax.diffeqsolve(
