@@ -39,6 +39,11 @@ def _is_concrete(x) -> bool:
 def _as_float(x):
     if isinstance(x, jax.core.Tracer):
         return x
+    if isinstance(x, (str, bytes, bool)):
+        raise ValueError(f"inertia must be a real number [kg m^2], got {x!r}")
+    if isinstance(x, (int, float)):
+        # Strongly typed: Python and numpy floats then share one compiled function.
+        return jnp.asarray(x, dtype=jnp.result_type(float))
     try:
         x = jnp.asarray(x)
     except TypeError as err:

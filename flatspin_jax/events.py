@@ -23,17 +23,22 @@ correct gradients under ``grad``, ``jacfwd`` (with ``adjoint=diffrax.ForwardMode
 ``vmap``. An event not found within the horizon is NaN with ``found = False``.
 
 Asymptotic metrics (after recovery, 001 secs. 4-5): with w1 ~ m1 (t - t_s) + periodic and
-dE_max(t) oscillating about dE_max(inf) with amplitude ~1/w1, both estimators below
-remove the leading periodic term analytically (integration by parts of the alpha-phi
-equations 001 eqs. 32-35) and average the result over the tail window:
+dE_max(t) oscillating about dE_max(inf) with amplitude ~1/w1, both estimators remove the
+leading periodic term analytically (integration by parts of the alpha-phi equations, 001
+eqs. 32-35) on samples of the tail window [0.7 t_end, t_end]:
 
-* alpha(inf) ~ alpha(t) + (m2 w3 - m3 w2)/(alpha w1),  dE_max = (BC/2A) alpha^2 (eq. 29);
-* t_s ~ t - (w1 - d1)/m1 with d1 = k1 (k2 w3^2 - k3 w2^2)/(4 k2 k3 w1) (from eq. 35).
+* alpha(inf) ~ alpha(t) + (m2 w3 - m3 w2)/(alpha w1), dE_c = (BC/2A) alpha^2 (eq. 29); the
+  remaining bias falls off as 1/w1^2, so dE_max(inf) is the intercept of the least-squares
+  line dE_c = dE_inf + c / w1^2 (linear in the data, so differentiable);
+* t_s ~ t - (w1 - d1)/m1 with d1 = k1 (k2 w3^2 - k3 w2^2)/(4 k2 k3 w1) (from eq. 35),
+  averaged over the last tenth of the horizon.
 
-Their remaining error falls off as ~1/w1^2: for the paper cases at t_end = 200 s it is
-below 0.1 % for dE_max(inf) and 0.005 s for t_s (checked against 3000 s runs in the tests).
-``dE_max_final_spread`` reports the half range of the corrected samples in the window as
-an error indicator; a slow recovery late in the horizon shows up as a large spread.
+Measured error at t_end = 200 s against 1500-3000 s runs (tests/test_paper_001.py): below
+0.05 % for dE_max(inf) on every fast-recovery row of 001 Table 2 and for T = (10, -10) N m
+(4.87532 vs 4.8753 N m), below 0.001 s for t_s. A recovery late in the horizon is not yet
+asymptotic (001 Table 2 row 70 deg: 0.052 vs 0.084 N m): ``dE_max_final_spread``, the half
+range of the corrected samples, bounds the error in every case we measured; treat a spread
+comparable to the value as "extend t_end".
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ from jaxtyping import Array, ArrayLike
 
 from .body import Spacecraft, delta_E_max, delta_E_sep
 from .dynamics import euler_rates
-from .simulate import SolverOptions, Trajectory, simulate
+from .simulate import SolverOptions, Trajectory, dynamic_scalar, simulate
 
 __all__ = [
     "RecoveryMetrics",
@@ -165,7 +170,7 @@ def _safe_div(num, den, ok):
 
 @eqx.filter_jit
 def metrics_from_trajectory(
-    craft: Spacecraft, traj: Trajectory, *, tail_fraction: float = 0.1, tail_samples: int = 256
+    craft: Spacecraft, traj: Trajectory, *, tail_fraction: float = 0.3, tail_samples: int = 768
 ) -> RecoveryMetrics:
     """Events and asymptotic metrics of a solved trajectory (module docstring)."""
     inertia, torque = traj.inertia, traj.torque
@@ -200,7 +205,7 @@ def metrics_from_trajectory(
         return jnp.where(ev.found, traj.evaluate(t)[0], jnp.nan)
 
     # Tail window [t_end (1 - f), t_end]: analytic removal of the leading periodic term,
-    # then a plain average (module docstring).
+    # then a fit of the remaining 1/w1^2 bias (module docstring).
     t_end = traj.t_end
     tw = jnp.linspace(t_end * (1.0 - tail_fraction), t_end, tail_samples)
     yw = jax.vmap(traj.evaluate)(tw)
@@ -213,14 +218,23 @@ def metrics_from_trajectory(
     )
     dE_c = (craft.B * craft.C / (2.0 * craft.A)) * alpha_c**2
     recovered = crossing.found
-    dE_final = jnp.mean(dE_c)
+    # The corrected samples still carry a bias ~ c / w1^2 (next order of the integration by
+    # parts): fit dE_c = dE_inf + c x with x = 1/w1^2 by least squares (linear in the data,
+    # hence differentiable) and extrapolate to x = 0.
+    x = jnp.where(spun_up, 1.0 / jnp.where(spun_up, w1, 1.0) ** 2, 0.0)
+    xc = x - jnp.mean(x)
+    sxx = jnp.sum(xc**2)
+    fit_ok = sxx > 1e-30
+    slope = jnp.where(fit_ok, jnp.sum(xc * dE_c) / jnp.where(fit_ok, sxx, 1.0), 0.0)
+    dE_final = jnp.mean(dE_c) - slope * jnp.mean(x)
     spread = 0.5 * (jnp.max(dE_c) - jnp.min(dE_c))
 
     d1 = jnp.where(
         w1 > 0, k1 * (k2 * w3**2 - k3 * w2**2) / (4.0 * k2 * k3 * jnp.where(w1 > 0, w1, 1.0)), 0.0
     )
     has_m1 = m[0] > 0
-    t_s = jnp.mean(tw - _safe_div(w1 - d1, m[0], has_m1))
+    last = tail_samples // 3  # t_s: the latest third of the window is accurate enough
+    t_s = jnp.mean((tw - _safe_div(w1 - d1, m[0], has_m1))[-last:])
     t_s = jnp.where(recovered & has_m1, t_s, jnp.nan)
 
     ok = traj.ok & craft.is_valid() & (delta_E_sep(craft, traj.ys[0]) > 0)
@@ -244,7 +258,6 @@ def metrics_from_trajectory(
     )
 
 
-@eqx.filter_jit
 def recovery_metrics(
     craft: Spacecraft,
     omega0: ArrayLike,
@@ -252,8 +265,8 @@ def recovery_metrics(
     *,
     t_end: ArrayLike = 200.0,
     options: SolverOptions = SolverOptions(),
-    tail_fraction: float = 0.1,
-    tail_samples: int = 256,
+    tail_fraction: float = 0.3,
+    tail_samples: int = 768,
 ) -> RecoveryMetrics:
     """Simulate one recovery and return its :class:`RecoveryMetrics`.
 
@@ -261,6 +274,12 @@ def recovery_metrics(
     For forward mode (``jax.jacfwd``) pass ``options=SolverOptions(adjoint=
     diffrax.ForwardMode())``.
     """
+    return _recovery_metrics(craft, omega0, torque, dynamic_scalar(t_end), options,
+                             tail_fraction, tail_samples)
+
+
+@eqx.filter_jit
+def _recovery_metrics(craft, omega0, torque, t_end, options, tail_fraction, tail_samples):
     traj = simulate(craft, omega0, torque, t_end=t_end, options=options)
     return metrics_from_trajectory(
         craft, traj, tail_fraction=tail_fraction, tail_samples=tail_samples

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
@@ -75,7 +76,16 @@ class Trajectory(eqx.Module):
         return self.solution.evaluate(t)
 
 
-@eqx.filter_jit
+def dynamic_scalar(x):
+    """A Python number as a strongly typed array, so that jit treats it as data: a new
+    ``t_end`` then reuses the compiled function instead of recompiling."""
+    if isinstance(x, (int, float)) and not isinstance(x, bool):
+        return jnp.asarray(x, dtype=jnp.result_type(float))
+    if isinstance(x, jax.Array) and not isinstance(x, jax.core.Tracer) and x.weak_type:
+        return jnp.array(x, dtype=x.dtype)  # explicit dtype drops the weak type
+    return x
+
+
 def simulate(
     craft: Spacecraft,
     omega0: ArrayLike,
@@ -90,6 +100,11 @@ def simulate(
     Never raises on a solver failure (so a vmapped batch is not aborted by one lane);
     check ``Trajectory.ok``.
     """
+    return _simulate(craft, omega0, torque, dynamic_scalar(t_end), options)
+
+
+@eqx.filter_jit
+def _simulate(craft, omega0, torque, t_end, options) -> Trajectory:
     omega0 = jnp.asarray(omega0)
     torque = jnp.asarray(torque)
     # Shapes are static: check them at trace time (STYLE 5, first tier).

@@ -82,7 +82,7 @@ def nutated_state(craft: Spacecraft, H0, nu, phase) -> Array:
     (cases C / D).
     """
     c = craft
-    H0 = jnp.asarray(H0)
+    H0 = jnp.asarray(H0, dtype=jnp.result_type(c.A, float))  # strong dtype: no recompile
     s2 = jnp.sin(nu) ** 2
     dE_min = 0.5 * H0**2 * s2 * (1.0 / c.B - 1.0 / c.C)
     rho2 = 2.0 * c.C * dE_min / (c.A * c.B)

@@ -1,0 +1,536 @@
+"""A fast batch classifier of flat-spin recoveries: Taylor-series steps on lock-step lanes.
+
+What it computes, per case (a constant body-fixed torque, one craft, one initial state):
+
+* ``t_sep`` [s] - first + to - sign change of dE_sep = (AC/2B)(k1 w3^2 - k3 w1^2)
+  (001 eq. 20b), NaN if none by ``t_end``;
+* ``t_first_min_w1``, ``t_second_min_w1`` [s] - the first two - to + sign changes of
+  w1' = m1 - k1 w2 w3 (000 eq. 4a). A lane stops at its crossing, so each is NaN unless it
+  occurs before ``t_sep`` (or, without a crossing, before ``t_end``);
+* ``motion`` - the codes of :mod:`flatspin_jax.classify`: no_recovery without a crossing,
+  slow_recovery if the second w1 minimum precedes it, fast_recovery otherwise.
+
+These are the rules of :func:`flatspin_jax.events.recovery_metrics` with
+:func:`flatspin_jax.classify.motion_code` (the diffrax reference, which stays the
+single-trajectory, differentiable path); this module makes large batches cheap and is
+not differentiable.
+
+**Why Taylor steps.** The Euler field w' = m - (k1 w2 w3, -k2 w1 w3, k3 w1 w2) is
+quadratic, so the Taylor coefficients of the solution through a point follow from
+Cauchy products (a, b, c = the coefficients of w1, w2, w3)
+
+    a[n+1] = (m1 [n = 0] - k1 sum_j b[j] c[n-j]) / (n+1),  and cyclically,
+
+1.5 p (p+1) multiply-adds for order p and no vector-field evaluations. The order
+p = ceil(-ln(tol)/2) + 1 follows Jorba & Zou (2005) as in heyoka; the step is
+h = min_{j = p-1, p} (tol s / |x_j|)^(1/j) exp(-0.7/(p-1)), s = max(1, |w|_inf), so the
+last terms of the series are ~tol s (a local error ~tol relative to the rates once they
+exceed 1 rad/s).
+
+**Why it is fast under XLA.** A case is one lane of structure-of-arrays state (w1, w2,
+w3, t), and a step is one fused elementwise loop over the lanes (vectorized, a few
+hundred flops per lane). XLA:CPU has no multi-output loop fusion: each output of a fused
+loop recomputes everything it depends on. The step therefore has exactly two outputs,
+complex(w1, w2) and complex(w3, t) (complex packing of real pairs), and its step size uses
+only multiplications (a bit-level first guess and one Newton step for x^(-1/j)), since
+exp, log and divide would be split into extra fusions that recompute the coefficients.
+Event tests read the carried previous and current states, so they never re-trigger the
+step. Lanes run in a lock-step ``while_loop``: a lane stops at its separatrix crossing
+(its class is then fixed), and every ``refill_every`` steps finished lanes are written out
+and refilled with waiting cases, so the long runs (the divergent no-recovery quadrant runs
+the whole horizon at growing rates) do not hold the others idle.
+
+**Events** are detected by the sign of the condition at step ends, like the reference.
+Their times are found after the loop from the saved step (state, t, h): the step
+polynomial is recomputed and the bracketed root refined by safeguarded Newton
+(bisection fallback) to full precision; only the records that are needed are refined.
+
+**Devices.** The batch splits over all local devices with ``jax.shard_map`` (one
+independent lock-step loop per device). On a CPU host set
+``XLA_FLAGS=--xla_force_host_platform_device_count=<cores>`` before importing JAX to use
+every core (one XLA:CPU device runs this loop on one core).
+
+Units: inertias kg m^2, torques N m, rates rad/s, times s. float64 by default (needs
+``jax_enable_x64``); ``dtype=jnp.float32`` selects float32 with default tol = 1e-6.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jaxtyping import Array, ArrayLike
+
+from .body import Spacecraft
+from .classify import FAST_RECOVERY, NO_RECOVERY, SLOW_RECOVERY
+
+__all__ = ["TaylorResult", "classify_batch", "taylor_order"]
+
+
+class TaylorResult(eqx.Module):
+    """Per-case results of :func:`classify_batch` (numpy arrays of shape (N,)).
+
+    ``motion`` int32 codes (0 no, 1 fast, 2 slow recovery); times [s], NaN when the event
+    did not occur before the lane stopped (module docstring); ``n_steps`` Taylor steps
+    taken; ``ok`` False if the lane hit ``max_steps`` before finishing.
+    """
+
+    motion: np.ndarray
+    t_sep: np.ndarray
+    t_first_min_w1: np.ndarray
+    t_second_min_w1: np.ndarray
+    n_steps: np.ndarray
+    ok: np.ndarray
+
+
+def taylor_order(tol: float) -> int:
+    """Jorba-Zou order ceil(-ln(tol)/2) + 1 for a local tolerance ``tol``."""
+    return int(math.ceil(-math.log(tol) / 2.0)) + 1
+
+
+# -- the Taylor step ---------------------------------------------------------------------
+
+
+def _coefficients(w1, w2, w3, m, k, order):
+    """Taylor coefficients [a_0..a_p], [b_0..b_p], [c_0..c_p] of w1, w2, w3."""
+    m1, m2, m3 = m
+    k1, k2, k3 = k
+    a, b, c = [w1], [w2], [w3]
+    for n in range(order):
+        bc = b[0] * c[n]
+        ac = a[0] * c[n]
+        ab = a[0] * b[n]
+        for j in range(1, n + 1):
+            bc = bc + b[j] * c[n - j]
+            ac = ac + a[j] * c[n - j]
+            ab = ab + a[j] * b[n - j]
+        inv = 1.0 / (n + 1)
+        if n == 0:
+            a.append((m1 - k1 * bc) * inv)
+            b.append((m2 + k2 * ac) * inv)
+            c.append((m3 - k3 * ab) * inv)
+        else:
+            a.append((-k1 * inv) * bc)
+            b.append((k2 * inv) * ac)
+            c.append((-k3 * inv) * ab)
+    return a, b, c
+
+
+def _horner(coef, h):
+    acc = coef[-1]
+    for cn in coef[-2::-1]:
+        acc = acc * h + cn
+    return acc
+
+
+def _ipow(y, e):
+    r, base = None, y
+    while e:
+        if e & 1:
+            r = base if r is None else r * base
+        e >>= 1
+        if e:
+            base = base * base
+    return r
+
+
+def _int_type(dtype):
+    return jnp.int64 if jnp.finfo(dtype).bits == 64 else jnp.int32
+
+
+def _bias(dtype):
+    fi = jnp.finfo(dtype)
+    return (int(fi.maxexp) - 1) << int(fi.nmant)
+
+
+def _inv_root(x, p):
+    """x^(-1/p) for normal x > 0 with multiplications only (module docstring).
+
+    First guess from the exponent bits (|error| < 7 %), then one Newton step (< 2 %): ample
+    for a step size.
+    """
+    dt = x.dtype
+    it = _int_type(dt)
+    bias = _bias(dt)
+    lg = (lax.bitcast_convert_type(x, it) - bias).astype(dt)
+    y = lax.bitcast_convert_type((lg * (-1.0 / p)).astype(it) + bias, dt)
+    return y * (1.0 + (1.0 - x * _ipow(y, p)) * (1.0 / p))
+
+
+def _reciprocal(s):
+    """1/s for s >= 1 with multiplications only (bit guess, three Newton steps)."""
+    dt = s.dtype
+    it = _int_type(dt)
+    y = lax.bitcast_convert_type(2 * _bias(dt) - lax.bitcast_convert_type(s, it), dt)
+    for _ in range(3):
+        y = y * (2.0 - s * y)
+    return y
+
+
+def _step_size(a, b, c, order, tol):
+    """Jorba-Zou-type step (module docstring), without exp/log/divide."""
+    p = order
+
+    def norm(j):
+        return jnp.maximum(jnp.abs(a[j]), jnp.maximum(jnp.abs(b[j]), jnp.abs(c[j])))
+
+    s = jnp.maximum(1.0, norm(0))
+    q = _reciprocal(s) * (1.0 / tol)
+    tiny = float(jnp.finfo(a[0].dtype).tiny) * 1e3
+    r1 = _inv_root(jnp.maximum(norm(p - 1) * q, tiny), p - 1)
+    r2 = _inv_root(jnp.maximum(norm(p) * q, tiny), p)
+    return jnp.minimum(r1, r2) * math.exp(-0.7 / (p - 1))
+
+
+def _unpack(Z, W):
+    return jnp.real(Z), jnp.imag(Z), jnp.real(W), jnp.imag(W)
+
+
+# -- the lock-step lanes -----------------------------------------------------------------
+
+
+def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters):
+    """Integrate all cases (m1c.. of shape (Ncell,), rad/s^2) on ``lanes`` lock-step lanes.
+
+    Returns per-case arrays: minima count, crossing flag, ok, steps, and the records
+    (Z, W at the start of the step, end time) of the steps holding the first two w1
+    minima and the crossing.
+    """
+    dtype = m1c.dtype
+    cdtype = jnp.result_type(dtype, jnp.complex64)
+    ncell = m1c.shape[0]
+    L = lanes
+    k1, k2, k3 = k
+    Z0 = lax.complex(w0[0], w0[1]).astype(cdtype)
+    W0 = lax.complex(w0[2], jnp.zeros((), dtype)).astype(cdtype)
+    i32 = jnp.int32
+
+    def fresh(cell):
+        ci = jnp.minimum(cell, ncell - 1)
+        zc = jnp.zeros((L,), cdtype)
+        zr = jnp.zeros((L,), dtype)
+        return dict(
+            cell=cell, act=cell < ncell, Z=zc + Z0, W=zc + W0, Zp=zc + Z0, Wp=zc + W0,
+            m1=m1c[ci], m2=m2c[ci], m3=m3c[ci],
+            n_min=jnp.zeros((L,), i32), found=jnp.zeros((L,), bool),
+            n_steps=jnp.zeros((L,), i32),
+            r1Z=zc, r1W=zc, r1T=zr, r2Z=zc, r2W=zc, r2T=zr,
+        )
+
+    def step(st):
+        # Events of the step just taken: cheap tests on the carried states.
+        w1p, w2p, w3p, tp = _unpack(st["Zp"], st["Wp"])
+        w1, w2, w3, t = _unpack(st["Z"], st["W"])
+        m1, m2, m3 = st["m1"], st["m2"], st["m3"]
+        # a step was taken last iteration (a fresh lane has t == tp)
+        stepped = st["act"] & (t > tp)
+        up = stepped & (m1 - k1 * w2p * w3p < 0) & (m1 - k1 * w2 * w3 >= 0)
+        down = stepped & (k1 * w3p * w3p - k3 * w1p * w1p > 0) & (k1 * w3 * w3 - k3 * w1 * w1 <= 0)
+        n_min = st["n_min"] + up.astype(i32)
+        new = dict(st)
+        for tag, sel in (("r1", up & (n_min == 1)), ("r2", up & (n_min == 2))):
+            new[tag + "Z"] = jnp.where(sel, st["Zp"], st[tag + "Z"])
+            new[tag + "W"] = jnp.where(sel, st["Wp"], st[tag + "W"])
+            new[tag + "T"] = jnp.where(sel, t, st[tag + "T"])
+        new["n_min"] = n_min
+        new["found"] = st["found"] | down
+        new["n_steps"] = st["n_steps"] + stepped.astype(i32)
+        act = st["act"] & ~down & (t < t_end)
+        new["act"] = act
+        # The step: two fused outputs (module docstring).
+        a, b, c = _coefficients(w1, w2, w3, (m1, m2, m3), k, order)
+        h = _step_size(a, b, c, order, tol)
+        last = h >= t_end - t
+        h = jnp.where(last, t_end - t, h)
+        t_new = jnp.where(last, t_end, t + h)
+        # A stopped lane keeps (Zp, Wp): the start of its crossing step, the record
+        # the crossing is located in.
+        new["Zp"] = jnp.where(act, st["Z"], st["Zp"])
+        new["Wp"] = jnp.where(act, st["W"], st["Wp"])
+        new["Z"] = jnp.where(act, lax.complex(_horner(a, h), _horner(b, h)), st["Z"])
+        new["W"] = jnp.where(act, lax.complex(_horner(c, h), t_new), st["W"])
+        return new
+
+    def harvest_refill(st, out, next_cell):
+        fin = (~st["act"]) & (st["cell"] < ncell)
+        idx = jnp.where(fin, st["cell"], ncell)  # out of range: dropped
+        out = dict(out)
+        src = dict(st, ok=True, rsZ=st["Zp"], rsW=st["Wp"], rsT=jnp.imag(st["W"]))
+        for key in out:
+            out[key] = out[key].at[idx].set(src[key], mode="drop")
+        free = ~st["act"]
+        rank = jnp.cumsum(free.astype(i32), dtype=i32) - 1
+        cell = jnp.where(free, next_cell + rank, st["cell"])
+        n_free = jnp.sum(free.astype(i32), dtype=i32)
+        f = fresh(cell)
+        st = {key: jnp.where(free, f[key], st[key]) for key in st}
+        return st, out, next_cell + n_free
+
+    zc = jnp.zeros((ncell,), cdtype)
+    zr = jnp.zeros((ncell,), dtype)
+    out0 = dict(
+        n_min=jnp.zeros((ncell,), i32), found=jnp.zeros((ncell,), bool),
+        ok=jnp.zeros((ncell,), bool), n_steps=jnp.zeros((ncell,), i32),
+        r1Z=zc, r1W=zc, r1T=zr, r2Z=zc, r2W=zc, r2T=zr, rsZ=zc, rsW=zc, rsT=zr,
+    )
+
+    def cond(carry):
+        st, _, next_cell, it = carry
+        return (jnp.any(st["act"]) | (next_cell < ncell)) & (it < max_iters)
+
+    def body(carry):
+        st, out, next_cell, it = carry
+        st = lax.fori_loop(0, refill_every, lambda _, s: step(s), st)
+        st, out, next_cell = harvest_refill(st, out, next_cell)
+        return st, out, next_cell, it + refill_every
+
+    carry = (fresh(jnp.arange(L, dtype=i32)), out0, jnp.asarray(L, i32), jnp.asarray(0, i32))
+    st, out, _, it = lax.while_loop(cond, body, carry)
+    # Lanes still running at max_iters keep ok = False; report their steps.
+    idx = jnp.where(st["cell"] < ncell, st["cell"], ncell)
+    out["n_steps"] = out["n_steps"].at[idx].set(st["n_steps"], mode="drop")
+    return out, it
+
+
+@partial(jax.jit, static_argnames=("order", "tol", "lanes", "refill_every", "max_iters"))
+def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters):
+    out, it = _run_lanes(m1c, m2c, m3c, w0, k, t_end, order=order, tol=tol, lanes=lanes,
+                         refill_every=refill_every, max_iters=max_iters)
+    return out, it[None]
+
+
+# -- event location inside a saved step ----------------------------------------------------
+
+
+def _coefficient_table(w1, w2, w3, m, k, order):
+    """Coefficients as one (3, p+1, N) array."""
+    a, b, c = _coefficients(w1, w2, w3, m, k, order)
+    return jnp.stack([jnp.stack(a), jnp.stack(b), jnp.stack(c)])
+
+
+def _poly(X, tau):
+    """Values and tau-derivatives of the three series at tau: (3, N) each."""
+    p = X[:, -1]
+    dp = jnp.zeros_like(p)
+    for n in range(X.shape[1] - 2, -1, -1):
+        dp = dp * tau + p
+        p = p * tau + X[:, n]
+    return p, dp
+
+
+@partial(jax.jit, static_argnames=("order", "iters"))
+def _locate(Z, W, T, m1, m2, m3, is_sep, k, *, order, iters):
+    """Event time [s] in the step from state (Z, W) = (w1 + i w2, w3 + i t0) to t = T:
+    zero of w1' (is_sep False) or of k1 w3^2 - k3 w1^2 (True), bracketed in [0, T - t0]."""
+    w1, w2, w3, t0 = _unpack(Z, W)
+    k1, k2, k3 = k
+    h = T - t0
+    X = _coefficient_table(w1, w2, w3, (m1, m2, m3), k, order)
+
+    def g(tau):
+        v, d = _poly(X, tau)
+        # w1' from the series derivative; the sep condition and its derivative.
+        dd = jnp.zeros_like(tau)
+        gmin = d[0]
+        # d/dt w1' = w1'': second derivative of the series.
+        p2 = X[0, -1] * 0.0
+        for n in range(X.shape[1] - 1, 1, -1):
+            p2 = p2 * tau + n * (n - 1) * X[0, n]
+        dd = p2
+        gsep = k1 * v[2] * v[2] - k3 * v[0] * v[0]
+        dsep = 2.0 * (k1 * v[2] * d[2] - k3 * v[0] * d[0])
+        return jnp.where(is_sep, gsep, gmin), jnp.where(is_sep, dsep, dd)
+
+    g0, _ = g(jnp.zeros_like(h))
+    g1, _ = g(h)
+    den = g0 - g1
+    tau0 = jnp.where(den != 0, h * g0 / jnp.where(den != 0, den, 1.0), 0.5 * h)
+    tau0 = jnp.clip(tau0, 0.0, h)
+
+    def newton(_, st):
+        lo, hi, tau = st
+        gv, dg = g(tau)
+        same = jnp.sign(gv) == jnp.sign(g0)
+        lo = jnp.where(same, tau, lo)
+        hi = jnp.where(same, hi, tau)
+        tn = tau - gv / jnp.where(dg != 0, dg, 1.0)
+        inside = (tn >= lo) & (tn <= hi)
+        return lo, hi, jnp.where(inside, tn, 0.5 * (lo + hi))
+
+    _, _, tau = lax.fori_loop(0, iters, newton, (jnp.zeros_like(h), h, tau0))
+    return t0 + tau
+
+
+# -- public entry point --------------------------------------------------------------------
+
+
+def classify_batch(
+    craft: Spacecraft,
+    omega0: ArrayLike,
+    torques: ArrayLike,
+    *,
+    t_end: float = 200.0,
+    tol: float | None = None,
+    order: int | None = None,
+    dtype=None,
+    lanes: int = 4096,
+    refill_every: int = 8,
+    max_iters: int = 10_000_000,
+    minima_times: bool = True,
+    schedule: str | None = "auto",
+    devices=None,
+) -> TaylorResult:
+    """Classify the recoveries from ``omega0`` [rad/s] under each constant body-fixed
+    torque ``torques[i]`` [N m] (shape (N, 3)) over 0 <= t <= ``t_end`` [s].
+
+    ``tol``: local Taylor tolerance (default 1e-13 in float64, 1e-6 in float32); ``order``
+    overrides the Jorba-Zou order. ``lanes`` cases run in lock-step per device and
+    finished lanes are refilled every ``refill_every`` steps; ``max_iters`` bounds the
+    lock-step iterations per device. ``minima_times=False`` skips locating the w1 minima
+    (they are then only used where they decide the class). ``schedule="auto"`` starts the
+    cases expected to run longest first (see :func:`_schedule`), ``None`` keeps the input
+    order; it changes only the wall time, never a result. The batch splits evenly over
+    ``devices`` (default all local devices). Returns a :class:`TaylorResult` of numpy
+    arrays; compile happens on the first call for each (N per device, options).
+    """
+    torques = np.asarray(torques, dtype=np.float64)
+    if torques.ndim != 2 or torques.shape[1] != 3:
+        raise ValueError(f"torques must have shape (N, 3), got {torques.shape}")
+    if dtype is None:
+        dtype = jnp.result_type(float)
+    dtype = jnp.dtype(dtype)
+    double = jnp.finfo(dtype).bits >= 64
+    if tol is None:
+        tol = 1e-13 if double else 1e-6
+    if not 0 < tol < 1:
+        raise ValueError(f"need 0 < tol < 1, got {tol}")
+    order = taylor_order(tol) if order is None else int(order)
+    if order < 2:
+        raise ValueError(f"order must be >= 2, got {order}")
+    A, B, C = (float(craft.A), float(craft.B), float(craft.C))
+    k = tuple(jnp.asarray(v, dtype) for v in ((C - B) / A, (C - A) / B, (B - A) / C))
+    npdt = np.dtype(dtype.name)
+    m = (torques / np.array([A, B, C])).astype(npdt)
+    w0 = jnp.asarray(np.asarray(omega0, dtype=np.float64).astype(npdt))
+    te = jnp.asarray(t_end, dtype)
+    n = m.shape[0]
+    devices = list(jax.local_devices()) if devices is None else list(devices)
+    nd = len(devices)
+    per = -(-n // nd)
+    kw = dict(order=order, tol=float(tol), lanes=int(max(1, min(lanes, per))),
+              refill_every=int(refill_every), max_iters=int(max_iters))
+    # Queue order: expected-longest first (so no long case starts late and idles the
+    # other lanes at the end), then dealt round-robin to the devices so each gets the
+    # same mix. src[pos] = the case at queue position pos (padding repeats the last).
+    queue = _schedule(m, np.asarray(w0), schedule)
+    src_pos = np.arange(per * nd).reshape(per, nd).T.reshape(-1)
+    valid = src_pos < n
+    src = queue[np.minimum(src_pos, n - 1)]
+    mp = m[src]
+    if nd == 1:
+        cols = [jax.device_put(mp[:, i], devices[0]) for i in range(3)]
+        out, _ = _lanes_jit(*cols, w0, k, te, **kw)
+    else:
+        mesh = jax.sharding.Mesh(np.asarray(devices), ("d",))
+        shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("d"))
+        cols = [jax.device_put(mp[:, i], shard) for i in range(3)]
+        out, _ = _sharded(mesh, kw)(*cols, w0, k, te)
+    def unqueue(x):
+        x = np.asarray(x)
+        y = np.empty((n,) + x.shape[1:], x.dtype)
+        y[src[valid]] = x[valid]
+        return y
+
+    out = {key: unqueue(v) for key, v in out.items()}
+
+    found, n_min = out["found"], out["n_min"]
+    nan = np.asarray(np.nan, npdt)
+    t_sep = np.full(n, nan)
+    t1 = np.full(n, nan)
+    t2 = np.full(n, nan)
+    # Records to refine: every crossing; the second minimum where it shares the
+    # crossing's step (then it decides the class) or when minima times are wanted.
+    same2 = found & (n_min >= 2) & (out["r2T"] == out["rsT"])
+    same1 = found & (n_min >= 1) & (out["r1T"] == out["rsT"])
+    jobs = [("rs", found, True)]
+    jobs.append(("r2", (n_min >= 2) if minima_times else same2, False))
+    jobs.append(("r1", (n_min >= 1) if minima_times else same1, False))
+    idx_all, is_sep, Zs, Ws, Ts = [], [], [], [], []
+    for tag, sel, sep in jobs:
+        idx = np.nonzero(sel)[0]
+        idx_all.append(idx)
+        is_sep.append(np.full(idx.shape, sep))
+        Zs.append(out[tag + "Z"][idx])
+        Ws.append(out[tag + "W"][idx])
+        Ts.append(out[tag + "T"][idx])
+    times = _locate_host(np.concatenate(Zs), np.concatenate(Ws), np.concatenate(Ts),
+                         m[np.concatenate(idx_all)], np.concatenate(is_sep), k, order,
+                         double, devices[0])
+    pos = 0
+    for (tag, _, _), idx, dest in zip(jobs, idx_all, (t_sep, t2, t1)):
+        dest[idx] = times[pos:pos + idx.size]
+        pos += idx.size
+    # A minimum in the crossing step counts only if it precedes the crossing.
+    t1 = np.where(found & (t1 > t_sep), nan, t1)
+    t2 = np.where(found & (t2 > t_sep), nan, t2)
+    # Without minima times, a second minimum before the crossing's step still decides.
+    slow = (n_min >= 2) & ~(same2 & ~np.isfinite(t2))
+    motion = np.where(found, np.where(slow, SLOW_RECOVERY, FAST_RECOVERY), NO_RECOVERY)
+    return TaylorResult(motion=motion.astype(np.int32), t_sep=t_sep, t_first_min_w1=t1,
+                        t_second_min_w1=t2, n_steps=out["n_steps"], ok=out["ok"])
+
+
+def _schedule(m, w0, schedule):
+    """Queue order of the cases (a permutation of range(N)).
+
+    "auto": the divergent no-recovery cases run the whole horizon at growing rates and
+    cost the most steps; from a spin about +-z they are those with m2 w3(0) > 0 (001
+    Fig. 2, first quadrant for +z). Sorting by m2 sign(w3(0)) descending, then by |m|
+    descending, puts them first and leaves the cheap fast recoveries for the end.
+    """
+    n = m.shape[0]
+    if schedule is None:
+        return np.arange(n)
+    if schedule != "auto":
+        raise ValueError(f"schedule must be 'auto' or None, got {schedule!r}")
+    sgn = 1.0 if float(w0[2]) >= 0 else -1.0
+    key2 = m[:, 1] * sgn
+    key3 = np.sqrt(np.sum(m.astype(np.float64) ** 2, axis=1))
+    return np.lexsort((-key3, -key2)).astype(np.int64)
+
+
+def _locate_host(Z, W, T, m, is_sep, k, order, double, device):
+    """Pad the records to a power-of-two bucket (few recompiles) and refine them."""
+    n = Z.shape[0]
+    if n == 0:
+        return np.zeros((0,), T.dtype)
+    quantum = max(256, 1 << max(0, (n - 1).bit_length() - 3))  # <= 12.5 % padding
+    size = -(-n // quantum) * quantum
+    pad = size - n
+
+    def padded(x):
+        return np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) if pad else x
+
+    Z, W, T, m, is_sep = (padded(x) for x in (Z, W, T, m, is_sep))
+    args = [jax.device_put(x, device) for x in (Z, W, T, m[:, 0], m[:, 1], m[:, 2], is_sep)]
+    res = _locate(*args, k, order=order, iters=12 if double else 8)
+    return np.asarray(res)[:n]
+
+
+_SHARDED_CACHE: dict = {}
+
+
+def _sharded(mesh, kw):
+    key = (tuple(d.id for d in mesh.devices.flat), tuple(sorted(kw.items())))
+    if key not in _SHARDED_CACHE:
+        P = jax.sharding.PartitionSpec
+        body = partial(_lanes_jit, **kw)
+        f = jax.shard_map(body, mesh=mesh, in_specs=(P("d"), P("d"), P("d"), P(), P(), P()),
+                          out_specs=(P("d"), P("d")), check_vma=False)
+        _SHARDED_CACHE[key] = jax.jit(f)
+    return _SHARDED_CACHE[key]
