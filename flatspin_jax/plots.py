@@ -71,6 +71,10 @@ def plot_recovery(times, omegas, dE_max, events: dict, *, title: str = "", path=
         ax2.axhline(dE_max_final, color="k", ls=":", lw=1.0,
                     label=f"$\\Delta E_{{max}}(\\infty)$ = {dE_max_final:.4g} N m")
     ax2.set_ylabel("$\\Delta E_{max} = H^2/2A - E$ [N m]")
+    # dE_max >= 0; from 0 up so that a constant dE_max (T1 alone) shows as a flat line,
+    # not as magnified interpolation noise.
+    ax2.set_ylim(0.0, 1.1 * float(np.nanmax(dE_max)) + 1e-12)
+    ax2.ticklabel_format(axis="y", useOffset=False)
     ax2.set_xlabel("time $t$ [s]")
     for ax in axes:
         for key, label, col in _EVENTS:
