@@ -50,7 +50,7 @@ from jaxtyping import Array, ArrayLike
 
 from .body import Spacecraft, delta_E_max, delta_E_sep
 from .dynamics import euler_rates
-from .simulate import SolverOptions, Trajectory, dynamic_scalar, simulate
+from .simulate import DEFAULT_OPTIONS, SolverOptions, Trajectory, dynamic_scalar, simulate
 
 __all__ = [
     "RecoveryMetrics",
@@ -264,7 +264,7 @@ def recovery_metrics(
     torque: ArrayLike,
     *,
     t_end: ArrayLike = 200.0,
-    options: SolverOptions = SolverOptions(),
+    options: SolverOptions = DEFAULT_OPTIONS,
     tail_fraction: float = 0.3,
     tail_samples: int = 768,
 ) -> RecoveryMetrics:

@@ -76,6 +76,10 @@ class Trajectory(eqx.Module):
         return self.solution.evaluate(t)
 
 
+#: The default options (a module-level instance: defaults are evaluated once anyway).
+DEFAULT_OPTIONS = SolverOptions()
+
+
 def dynamic_scalar(x):
     """A Python number as a strongly typed array, so that jit treats it as data: a new
     ``t_end`` then reuses the compiled function instead of recompiling."""
@@ -92,7 +96,7 @@ def simulate(
     torque: ArrayLike,
     *,
     t_end: ArrayLike = 200.0,
-    options: SolverOptions = SolverOptions(),
+    options: SolverOptions = DEFAULT_OPTIONS,
 ) -> Trajectory:
     """Integrate the Euler equations (000 eq. 1) from ``omega0`` [rad/s] under a constant
     body-fixed ``torque`` [N m] for 0 <= t <= ``t_end`` [s].
@@ -109,11 +113,15 @@ def _simulate(craft, omega0, torque, t_end, options) -> Trajectory:
     torque = jnp.asarray(torque)
     # Shapes are static: check them at trace time (STYLE 5, first tier).
     if omega0.shape != (3,):
-        raise ValueError(f"omega0 needs 3 components (w1, w2, w3) [rad/s], got shape {omega0.shape}")
+        raise ValueError(
+            f"omega0 needs 3 components (w1, w2, w3) [rad/s], got shape {omega0.shape}"
+        )
     if torque.shape == (2,):  # (T1, T2): an equatorial torque, T3 = 0
         torque = jnp.concatenate([torque, jnp.zeros((1,), torque.dtype)])
     if torque.shape != (3,):
-        raise ValueError(f"torque needs 2 or 3 components (T1, T2[, T3]) [N m], got shape {torque.shape}")
+        raise ValueError(
+            f"torque needs 2 or 3 components (T1, T2[, T3]) [N m], got shape {torque.shape}"
+        )
     dtype = jnp.result_type(omega0, craft.A, float)
     omega0 = omega0.astype(dtype)
     inertia = craft.inertia.astype(dtype)

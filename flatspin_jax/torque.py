@@ -21,7 +21,9 @@ def constant_torque(T: ArrayLike) -> Array:
     if t.shape == (2,):
         t = jnp.concatenate([t, jnp.zeros((1,), t.dtype)])
     if t.shape != (3,):
-        raise ValueError(f"torque needs 2 or 3 components (T1, T2[, T3]) [N m], got shape {t.shape}")
+        raise ValueError(
+            f"torque needs 2 or 3 components (T1, T2[, T3]) [N m], got shape {t.shape}"
+        )
     if not isinstance(t, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(t))):
         raise ValueError(f"torque must be finite, got {t.tolist()}")
     return t

@@ -154,3 +154,50 @@ def test_torque_forms():
     np.testing.assert_allclose(np.asarray(T), (11.3137, -11.3137, 0), atol=1e-4)
     mag, alpha, elev = torque_polar_angles(polar_torque(16.0, -0.7, 0.2))
     np.testing.assert_allclose([float(mag), float(alpha), float(elev)], [16.0, -0.7, 0.2])
+
+
+# -- property tests ------------------------------------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_pos = st.floats(min_value=1.0, max_value=1e4, allow_nan=False)
+_rate = st.floats(min_value=-5.0, max_value=5.0, allow_nan=False)
+
+
+@st.composite
+def _craft_and_state(draw):
+    a = draw(_pos)
+    b = a * draw(st.floats(min_value=1.01, max_value=3.0))
+    c = draw(st.floats(min_value=b * 1.001, max_value=(a + b)))
+    w = [draw(_rate) for _ in range(3)]
+    return Spacecraft(a, b, c), np.asarray(w)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_craft_and_state())
+def test_property_energy_deficits(cs):
+    """For any realisable craft and state: dE_min >= 0, dE_max >= 0, their sum equals
+    H^2/2A - H^2/2C, and the polar identities of 001 eq. (20) hold."""
+    craft, w = cs
+    E, H2 = float(energy(craft, w)), float(h_squared(craft, w))
+    d_max, d_min, d_sep = (float(f(craft, w)) for f in (delta_E_max, delta_E_min, delta_E_sep))
+    scale = max(H2 / float(craft.A), 1e-12)
+    assert d_max >= -1e-12 * scale and d_min >= -1e-12 * scale
+    assert d_max + d_min == pytest.approx(H2 / (2 * float(craft.A)) - H2 / (2 * float(craft.C)),
+                                          rel=1e-9, abs=1e-9 * scale)
+    assert d_sep == pytest.approx(H2 / (2 * float(craft.B)) - E, rel=1e-9, abs=1e-9 * scale)
+    # The nutation angle about x lies in [0, pi] and is 0 only for a spin about +x.
+    nu = float(nutation_angle_x(craft, w))
+    assert 0.0 <= nu <= math.pi
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(min_value=0.0, max_value=85.0), st.floats(min_value=0.0, max_value=360.0))
+def test_property_nutated_state_keeps_H0_and_E0(nu_deg, phase_deg):
+    craft = Spacecraft(200.0, 300.0, 400.0)
+    w = nutated_state(craft, 209.44, math.radians(nu_deg), math.radians(phase_deg))
+    s2 = math.sin(math.radians(nu_deg)) ** 2
+    E0 = 0.5 * 209.44**2 * (s2 / 300.0 + (1 - s2) / 400.0)  # 000 eq. (30a)
+    assert float(jnp.sqrt(h_squared(craft, w))) == pytest.approx(209.44, rel=1e-10)
+    assert float(energy(craft, w)) == pytest.approx(E0, rel=1e-10)

@@ -6,4 +6,5 @@
   system, Fresnel asymptotics of dE_max).
 """
 
-from . import equatorial as equatorial, minor_axis as minor_axis
+from . import equatorial as equatorial
+from . import minor_axis as minor_axis
