@@ -1,0 +1,53 @@
+"""Design search (issue 4, first step): the residual optimum at |T| = 16 N m."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import flatspin_jax as fs
+from flatspin_jax.design import residual_search
+
+
+@pytest.fixture(scope="module")
+def result(paper_craft):
+    return residual_search(paper_craft, fs.flat_spin(spin_rpm=5.0), 16.0)
+
+
+def test_residual_optimum_matches_brute_force_scan(paper_craft, result):
+    # Brute force with the project's own metrics: -alpha on a 0.05 deg grid near 001 Table
+    # 2's best rows (50.5-51 deg), fast recoveries only.
+    grid = np.arange(49.0, 53.0001, 0.05)
+    w0 = fs.flat_spin(spin_rpm=5.0)
+    scan = jax.jit(jax.vmap(lambda a: fs.recovery_metrics(
+        paper_craft, w0, fs.polar_torque(16.0, -jnp.deg2rad(a)))))(jnp.asarray(grid))
+    fast = np.asarray(fs.motion_code(scan)) == fs.classify.FAST_RECOVERY
+    dE = np.where(fast, np.asarray(scan.dE_max_final), np.inf)
+    i = int(np.argmin(dE))
+    assert 0 < i < len(grid) - 1  # an interior minimum of the scan
+    assert result.motion == "fast_recovery"
+    assert abs(-result.alpha_deg - grid[i]) <= 0.25
+    assert result.dE_max_final == pytest.approx(dE[i], rel=0.01)
+    assert result.dE_max_final <= dE[i] * (1 + 1e-3)
+    # 001 Table 2's best printed row: -alpha ~ 50.5-51 deg, dE_max(inf) ~ 1.135 N m (ERRATA
+    # E-001-T2-dE: the long-run value there is 1.13 and the minimum lies near 50.8 deg).
+    assert 50.5 <= -result.alpha_deg <= 51.0
+    assert result.dE_max_final == pytest.approx(1.135, rel=0.01)
+
+
+def test_residual_search_uses_every_start_and_stays_fast(result):
+    assert len(result.finals_deg) == 4
+    lo, hi = result.fast_intervals_deg[0]
+    assert all(lo <= a <= hi for a in result.finals_deg)
+    # The fast zone at 16 N m ends near -alpha = 62-63 deg (001 Table 2: 65 deg is slow).
+    assert 60.0 <= hi < 65.0
+    assert sum(abs(a - 50.8) < 0.5 for a in result.finals_deg) >= 2
+
+
+def test_residual_search_rejects_bad_magnitude(paper_craft):
+    with pytest.raises(ValueError, match="magnitude"):
+        residual_search(paper_craft, fs.flat_spin(spin_rpm=5.0), -1.0)
+    with pytest.raises(ValueError, match="magnitude"):
+        residual_search(paper_craft, fs.flat_spin(spin_rpm=5.0), math.nan)
