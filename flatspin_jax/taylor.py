@@ -28,27 +28,29 @@ last terms of the series are ~tol s (a local error ~tol relative to the rates on
 exceed 1 rad/s).
 
 **Why it is fast under XLA.** A case is one lane of structure-of-arrays state (w1, w2,
-w3, t), and a step is one fused elementwise loop over the lanes (vectorized, a few
-hundred flops per lane). XLA:CPU has no multi-output loop fusion: each output of a fused
-loop recomputes everything it depends on. The step therefore has exactly two outputs,
-complex(w1, w2) and complex(w3, t) (complex packing of real pairs), and its step size uses
-only multiplications (a bit-level first guess and one Newton step for x^(-1/j)), since
-exp, log and divide would be split into extra fusions that recompute the coefficients.
-Event tests read the carried previous and current states, so they never re-trigger the
-step. Lanes run in a lock-step ``while_loop``: a lane stops at its separatrix crossing
-(its class is then fixed), and every ``refill_every`` steps finished lanes are written out
-and refilled with waiting cases, so the long runs (the divergent no-recovery quadrant runs
-the whole horizon at growing rates) do not hold the others idle.
+w3, t) and a step is elementwise work over the lanes, a few hundred flops per lane.
+XLA:CPU has no multi-output loop fusion: each output of a fused loop recomputes
+everything it depends on, so a step with a dozen outputs (state, previous state,
+counters, event records) would recompute its Taylor coefficients a dozen times. All
+outputs of a step therefore go through :func:`_fuse`, a variadic reduce that XLA emits
+as one vectorized loop (measured 2x faster than the best two-output form), and the
+step size uses only multiplications (a bit-level first guess and one Newton step for
+x^(-1/j)) instead of exp/log. (w1, w2) and (w3, t) are stored as complex pairs. Lanes
+run in a lock-step ``while_loop``: a lane stops at its separatrix crossing (its class is
+then fixed), and every ``refill_every`` steps finished lanes are written out and
+refilled with waiting cases, longest expected first (:func:`_schedule`), so the long
+runs (the divergent no-recovery quadrant runs the whole horizon at growing rates) do
+not hold the other lanes idle.
 
 **Events** are detected by the sign of the condition at step ends, like the reference.
 Their times are found after the loop from the saved step (state, t, h): the step
 polynomial is recomputed and the bracketed root refined by safeguarded Newton
 (bisection fallback) to full precision; only the records that are needed are refined.
 
-**Devices.** The batch splits over all local devices with ``jax.shard_map`` (one
-independent lock-step loop per device). On a CPU host set
-``XLA_FLAGS=--xla_force_host_platform_device_count=<cores>`` before importing JAX to use
-every core (one XLA:CPU device runs this loop on one core).
+**Devices.** On CPU one device is used by default: XLA's thread pool already runs the
+fused step on every core. With several accelerators (or ``devices=`` given) the batch
+is dealt round-robin over them with ``jax.shard_map``, one independent lock-step loop
+per device.
 
 Units: inertias kg m^2, torques N m, rates rad/s, times s. float64 by default (needs
 ``jax_enable_x64``); ``dtype=jnp.float32`` selects float32 with default tol = 1e-6.
@@ -64,7 +66,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jaxtyping import Array, ArrayLike
+from jaxtyping import ArrayLike
 
 from .body import Spacecraft
 from .classify import FAST_RECOVERY, NO_RECOVERY, SLOW_RECOVERY
@@ -187,6 +189,20 @@ def _step_size(a, b, c, order, tol):
     return jnp.minimum(r1, r2) * math.exp(-0.7 / (p - 1))
 
 
+def _fuse(arrays):
+    """The same arrays, computed by one fused loop (a multi-output fusion).
+
+    XLA:CPU fuses elementwise work into one loop per output and recomputes shared
+    inputs in each, so a Taylor step with several outputs would recompute its
+    coefficients once per output. A variadic reduce is emitted as one loop with all its
+    results: reducing each array, broadcast over a new axis of size 2, with "keep the
+    second" returns it unchanged from a single fused loop (2x faster step here).
+    """
+    ops = [jnp.broadcast_to(x[None], (2,) + x.shape) for x in arrays]
+    inits = [jnp.zeros((), x.dtype) for x in arrays]
+    return lax.reduce(ops, inits, lambda xs, ys: tuple(ys), (0,))
+
+
 def _unpack(Z, W):
     return jnp.real(Z), jnp.imag(Z), jnp.real(W), jnp.imag(W)
 
@@ -194,7 +210,8 @@ def _unpack(Z, W):
 # -- the lock-step lanes -----------------------------------------------------------------
 
 
-def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters):
+def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters,
+               n_sub):
     """Integrate all cases (m1c.. of shape (Ncell,), rad/s^2) on ``lanes`` lock-step lanes.
 
     Returns per-case arrays: minima count, crossing flag, ok, steps, and the records
@@ -219,48 +236,58 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
             m1=m1c[ci], m2=m2c[ci], m3=m3c[ci],
             n_min=jnp.zeros((L,), i32), found=jnp.zeros((L,), bool),
             n_steps=jnp.zeros((L,), i32),
-            r1Z=zc, r1W=zc, r1T=zr, r2Z=zc, r2W=zc, r2T=zr,
+            r1Z=zc, r1W=zc, r1T=zr, r1L=zr, r1H=zr, r2Z=zc, r2W=zc, r2T=zr, r2L=zr, r2H=zr,
         )
 
     def step(st):
-        # Events of the step just taken: cheap tests on the carried states.
-        w1p, w2p, w3p, tp = _unpack(st["Zp"], st["Wp"])
         w1, w2, w3, t = _unpack(st["Z"], st["W"])
         m1, m2, m3 = st["m1"], st["m2"], st["m3"]
-        # a step was taken last iteration (a fresh lane has t == tp)
-        stepped = st["act"] & (t > tp)
-        up = stepped & (m1 - k1 * w2p * w3p < 0) & (m1 - k1 * w2 * w3 >= 0)
-        down = stepped & (k1 * w3p * w3p - k3 * w1p * w1p > 0) & (k1 * w3 * w3 - k3 * w1 * w1 <= 0)
-        n_min = st["n_min"] + up.astype(i32)
-        new = dict(st)
-        for tag, sel in (("r1", up & (n_min == 1)), ("r2", up & (n_min == 2))):
-            new[tag + "Z"] = jnp.where(sel, st["Zp"], st[tag + "Z"])
-            new[tag + "W"] = jnp.where(sel, st["Wp"], st[tag + "W"])
-            new[tag + "T"] = jnp.where(sel, t, st[tag + "T"])
-        new["n_min"] = n_min
-        new["found"] = st["found"] | down
-        new["n_steps"] = st["n_steps"] + stepped.astype(i32)
-        act = st["act"] & ~down & (t < t_end)
-        new["act"] = act
-        # The step: two fused outputs (module docstring).
+        act = st["act"]
         a, b, c = _coefficients(w1, w2, w3, (m1, m2, m3), k, order)
         h = _step_size(a, b, c, order, tol)
         last = h >= t_end - t
         h = jnp.where(last, t_end - t, h)
         t_new = jnp.where(last, t_end, t + h)
-        # A stopped lane keeps (Zp, Wp): the start of its crossing step, the record
-        # the crossing is located in.
+        n1, n2, n3 = _horner(a, h), _horner(b, h), _horner(c, h)
+        # Events of this step. The crossing: sign of dE_sep at the step ends (its
+        # derivative is -T1 (B-A)/B w1, so it is monotone unless w1 changes sign). The w1
+        # minima: w1' from the series at n_sub + 1 points, so that a short dip of w1'
+        # inside a long Taylor step (a close min/max pair of w1) is not missed.
+        down = act & (k1 * w3 * w3 - k3 * w1 * w1 > 0) & (k1 * n3 * n3 - k3 * n1 * n1 <= 0)
+        da = [(n + 1) * a[n + 1] for n in range(order)]
+        taus = [h * (j / n_sub) for j in range(n_sub + 1)]
+        d = [da[0]] + [_horner(da, tau) for tau in taus[1:]]
+        new = dict(st)
+        n_min = st["n_min"]
+        for j in range(n_sub):
+            up = act & (d[j] < 0) & (d[j + 1] >= 0)
+            n_min = n_min + up.astype(i32)
+            for tag, sel in (("r1", up & (n_min == 1)), ("r2", up & (n_min == 2))):
+                new[tag + "Z"] = jnp.where(sel, st["Z"], new[tag + "Z"])
+                new[tag + "W"] = jnp.where(sel, st["W"], new[tag + "W"])
+                new[tag + "L"] = jnp.where(sel, t + taus[j], new[tag + "L"])
+                new[tag + "H"] = jnp.where(sel, t + taus[j + 1], new[tag + "H"])
+                new[tag + "T"] = jnp.where(sel, t_new, new[tag + "T"])
+        new["n_min"] = n_min
+        new["found"] = st["found"] | down
+        new["n_steps"] = st["n_steps"] + act.astype(i32)
+        new["act"] = act & ~down & ~last
+        # A stopped lane keeps (Zp, Wp) = the start of its last step: for a crossing,
+        # the record it is located in.
         new["Zp"] = jnp.where(act, st["Z"], st["Zp"])
         new["Wp"] = jnp.where(act, st["W"], st["Wp"])
-        new["Z"] = jnp.where(act, lax.complex(_horner(a, h), _horner(b, h)), st["Z"])
-        new["W"] = jnp.where(act, lax.complex(_horner(c, h), t_new), st["W"])
-        return new
+        new["Z"] = jnp.where(act, lax.complex(n1, n2), st["Z"])
+        new["W"] = jnp.where(act, lax.complex(n3, t_new), st["W"])
+        changed = [key for key in new if key not in ("cell", "m1", "m2", "m3")]
+        return dict(new, **dict(zip(changed, _fuse([new[key] for key in changed]), strict=True)))
 
     def harvest_refill(st, out, next_cell):
         fin = (~st["act"]) & (st["cell"] < ncell)
         idx = jnp.where(fin, st["cell"], ncell)  # out of range: dropped
         out = dict(out)
-        src = dict(st, ok=True, rsZ=st["Zp"], rsW=st["Wp"], rsT=jnp.imag(st["W"]))
+        t_stop = jnp.imag(st["W"])
+        src = dict(st, ok=True, rsZ=st["Zp"], rsW=st["Wp"], rsT=t_stop,
+                   rsL=jnp.imag(st["Wp"]), rsH=t_stop)
         for key in out:
             out[key] = out[key].at[idx].set(src[key], mode="drop")
         free = ~st["act"]
@@ -268,7 +295,8 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
         cell = jnp.where(free, next_cell + rank, st["cell"])
         n_free = jnp.sum(free.astype(i32), dtype=i32)
         f = fresh(cell)
-        st = {key: jnp.where(free, f[key], st[key]) for key in st}
+        keys = list(st)
+        st = dict(zip(keys, _fuse([jnp.where(free, f[key], st[key]) for key in keys]), strict=True))
         return st, out, next_cell + n_free
 
     zc = jnp.zeros((ncell,), cdtype)
@@ -276,7 +304,8 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
     out0 = dict(
         n_min=jnp.zeros((ncell,), i32), found=jnp.zeros((ncell,), bool),
         ok=jnp.zeros((ncell,), bool), n_steps=jnp.zeros((ncell,), i32),
-        r1Z=zc, r1W=zc, r1T=zr, r2Z=zc, r2W=zc, r2T=zr, rsZ=zc, rsW=zc, rsT=zr,
+        r1Z=zc, r1W=zc, r1T=zr, r1L=zr, r1H=zr, r2Z=zc, r2W=zc, r2T=zr, r2L=zr, r2H=zr,
+        rsZ=zc, rsW=zc, rsT=zr, rsL=zr, rsH=zr,
     )
 
     def cond(carry):
@@ -297,10 +326,12 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
     return out, it
 
 
-@partial(jax.jit, static_argnames=("order", "tol", "lanes", "refill_every", "max_iters"))
-def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters):
+@partial(jax.jit, static_argnames=("order", "tol", "lanes", "refill_every", "max_iters",
+                                   "n_sub"))
+def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters,
+               n_sub):
     out, it = _run_lanes(m1c, m2c, m3c, w0, k, t_end, order=order, tol=tol, lanes=lanes,
-                         refill_every=refill_every, max_iters=max_iters)
+                         refill_every=refill_every, max_iters=max_iters, n_sub=n_sub)
     return out, it[None]
 
 
@@ -324,33 +355,32 @@ def _poly(X, tau):
 
 
 @partial(jax.jit, static_argnames=("order", "iters"))
-def _locate(Z, W, T, m1, m2, m3, is_sep, k, *, order, iters):
-    """Event time [s] in the step from state (Z, W) = (w1 + i w2, w3 + i t0) to t = T:
-    zero of w1' (is_sep False) or of k1 w3^2 - k3 w1^2 (True), bracketed in [0, T - t0]."""
+def _locate(Z, W, lo_t, hi_t, m1, m2, m3, is_sep, k, *, order, iters):
+    """Event time [s] in the step from state (Z, W) = (w1 + i w2, w3 + i t0): zero of
+    w1' (is_sep False) or of k1 w3^2 - k3 w1^2 (True), bracketed in [lo_t, hi_t]."""
     w1, w2, w3, t0 = _unpack(Z, W)
     k1, k2, k3 = k
-    h = T - t0
+    lo0 = lo_t - t0
+    h = hi_t - t0
     X = _coefficient_table(w1, w2, w3, (m1, m2, m3), k, order)
 
     def g(tau):
         v, d = _poly(X, tau)
-        # w1' from the series derivative; the sep condition and its derivative.
-        dd = jnp.zeros_like(tau)
+        # w1' and w1'' from the series; the sep condition and its derivative.
         gmin = d[0]
-        # d/dt w1' = w1'': second derivative of the series.
-        p2 = X[0, -1] * 0.0
+        dd = jnp.zeros_like(tau)
         for n in range(X.shape[1] - 1, 1, -1):
-            p2 = p2 * tau + n * (n - 1) * X[0, n]
-        dd = p2
+            dd = dd * tau + n * (n - 1) * X[0, n]
         gsep = k1 * v[2] * v[2] - k3 * v[0] * v[0]
         dsep = 2.0 * (k1 * v[2] * d[2] - k3 * v[0] * d[0])
         return jnp.where(is_sep, gsep, gmin), jnp.where(is_sep, dsep, dd)
 
-    g0, _ = g(jnp.zeros_like(h))
+    g0, _ = g(lo0)
     g1, _ = g(h)
     den = g0 - g1
-    tau0 = jnp.where(den != 0, h * g0 / jnp.where(den != 0, den, 1.0), 0.5 * h)
-    tau0 = jnp.clip(tau0, 0.0, h)
+    tau0 = jnp.where(den != 0, lo0 + (h - lo0) * g0 / jnp.where(den != 0, den, 1.0),
+                     0.5 * (lo0 + h))
+    tau0 = jnp.clip(tau0, lo0, h)
 
     def newton(_, st):
         lo, hi, tau = st
@@ -362,7 +392,7 @@ def _locate(Z, W, T, m1, m2, m3, is_sep, k, *, order, iters):
         inside = (tn >= lo) & (tn <= hi)
         return lo, hi, jnp.where(inside, tn, 0.5 * (lo + hi))
 
-    _, _, tau = lax.fori_loop(0, iters, newton, (jnp.zeros_like(h), h, tau0))
+    _, _, tau = lax.fori_loop(0, iters, newton, (lo0, h, tau0))
     return t0 + tau
 
 
@@ -378,10 +408,11 @@ def classify_batch(
     tol: float | None = None,
     order: int | None = None,
     dtype=None,
-    lanes: int = 4096,
+    lanes: int | None = None,
     refill_every: int = 8,
     max_iters: int = 10_000_000,
     minima_times: bool = True,
+    event_samples: int = 8,
     schedule: str | None = "auto",
     devices=None,
 ) -> TaylorResult:
@@ -389,14 +420,17 @@ def classify_batch(
     torque ``torques[i]`` [N m] (shape (N, 3)) over 0 <= t <= ``t_end`` [s].
 
     ``tol``: local Taylor tolerance (default 1e-13 in float64, 1e-6 in float32); ``order``
-    overrides the Jorba-Zou order. ``lanes`` cases run in lock-step per device and
-    finished lanes are refilled every ``refill_every`` steps; ``max_iters`` bounds the
-    lock-step iterations per device. ``minima_times=False`` skips locating the w1 minima
-    (they are then only used where they decide the class). ``schedule="auto"`` starts the
-    cases expected to run longest first (see :func:`_schedule`), ``None`` keeps the input
-    order; it changes only the wall time, never a result. The batch splits evenly over
-    ``devices`` (default all local devices). Returns a :class:`TaylorResult` of numpy
-    arrays; compile happens on the first call for each (N per device, options).
+    overrides the Jorba-Zou order. ``lanes`` cases run in lock-step per device (None:
+    N per device / 8, clipped to [256, 2048]) and finished lanes are refilled every
+    ``refill_every`` steps; ``max_iters`` bounds the lock-step iterations per device.
+    ``minima_times=False`` skips locating the w1 minima (they are then only used where
+    they decide the class). ``event_samples``: w1' is tested at this many sub-intervals
+    of each step (module docstring). ``schedule="auto"`` starts the cases expected to run
+    longest first (see :func:`_schedule`), ``None`` keeps the input order; it changes
+    only the wall time, never a result. The batch splits evenly over ``devices``
+    (default: all local accelerators; on CPU one device, whose thread pool already uses
+    every core). Returns a :class:`TaylorResult` of numpy arrays; compilation happens
+    on the first call for each (N per device, options).
     """
     torques = np.asarray(torques, dtype=np.float64)
     if torques.ndim != 2 or torques.shape[1] != 3:
@@ -419,11 +453,19 @@ def classify_batch(
     w0 = jnp.asarray(np.asarray(omega0, dtype=np.float64).astype(npdt))
     te = jnp.asarray(t_end, dtype)
     n = m.shape[0]
-    devices = list(jax.local_devices()) if devices is None else list(devices)
+    if devices is None:
+        # XLA:CPU already spreads the fused step over the host's cores from one device
+        # (measured: 2 cores busy); splitting over forced host devices was slower.
+        devs = jax.local_devices()
+        devices = devs[:1] if devs[0].platform == "cpu" else devs
+    devices = list(devices)
     nd = len(devices)
     per = -(-n // nd)
+    if lanes is None:  # measured on the 128^2 and 256^2 zone maps (2-core CPU)
+        lanes = int(min(2048, max(256, 1 << max(0, (per // 8).bit_length() - 1))))
     kw = dict(order=order, tol=float(tol), lanes=int(max(1, min(lanes, per))),
-              refill_every=int(refill_every), max_iters=int(max_iters))
+              refill_every=int(refill_every), max_iters=int(max_iters),
+              n_sub=int(event_samples))
     # Queue order: expected-longest first (so no long case starts late and idles the
     # other lanes at the end), then dealt round-robin to the devices so each gets the
     # same mix. src[pos] = the case at queue position pos (padding repeats the last).
@@ -460,19 +502,21 @@ def classify_batch(
     jobs = [("rs", found, True)]
     jobs.append(("r2", (n_min >= 2) if minima_times else same2, False))
     jobs.append(("r1", (n_min >= 1) if minima_times else same1, False))
-    idx_all, is_sep, Zs, Ws, Ts = [], [], [], [], []
+    idx_all, is_sep, Zs, Ws, Ls, Hs = [], [], [], [], [], []
     for tag, sel, sep in jobs:
         idx = np.nonzero(sel)[0]
         idx_all.append(idx)
         is_sep.append(np.full(idx.shape, sep))
         Zs.append(out[tag + "Z"][idx])
         Ws.append(out[tag + "W"][idx])
-        Ts.append(out[tag + "T"][idx])
-    times = _locate_host(np.concatenate(Zs), np.concatenate(Ws), np.concatenate(Ts),
+        Ls.append(out[tag + "L"][idx])
+        Hs.append(out[tag + "H"][idx])
+    times = _locate_host(np.concatenate(Zs), np.concatenate(Ws), np.concatenate(Ls),
+                         np.concatenate(Hs),
                          m[np.concatenate(idx_all)], np.concatenate(is_sep), k, order,
                          double, devices[0])
     pos = 0
-    for (tag, _, _), idx, dest in zip(jobs, idx_all, (t_sep, t2, t1)):
+    for idx, dest in zip(idx_all, (t_sep, t2, t1), strict=True):
         dest[idx] = times[pos:pos + idx.size]
         pos += idx.size
     # A minimum in the crossing step counts only if it precedes the crossing.
@@ -504,11 +548,11 @@ def _schedule(m, w0, schedule):
     return np.lexsort((-key3, -key2)).astype(np.int64)
 
 
-def _locate_host(Z, W, T, m, is_sep, k, order, double, device):
+def _locate_host(Z, W, Lo, Hi, m, is_sep, k, order, double, device):
     """Pad the records to a power-of-two bucket (few recompiles) and refine them."""
     n = Z.shape[0]
     if n == 0:
-        return np.zeros((0,), T.dtype)
+        return np.zeros((0,), Hi.dtype)
     quantum = max(256, 1 << max(0, (n - 1).bit_length() - 3))  # <= 12.5 % padding
     size = -(-n // quantum) * quantum
     pad = size - n
@@ -516,8 +560,9 @@ def _locate_host(Z, W, T, m, is_sep, k, order, double, device):
     def padded(x):
         return np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) if pad else x
 
-    Z, W, T, m, is_sep = (padded(x) for x in (Z, W, T, m, is_sep))
-    args = [jax.device_put(x, device) for x in (Z, W, T, m[:, 0], m[:, 1], m[:, 2], is_sep)]
+    Z, W, Lo, Hi, m, is_sep = (padded(x) for x in (Z, W, Lo, Hi, m, is_sep))
+    args = [jax.device_put(x, device)
+            for x in (Z, W, Lo, Hi, m[:, 0], m[:, 1], m[:, 2], is_sep)]
     res = _locate(*args, k, order=order, iters=12 if double else 8)
     return np.asarray(res)[:n]
 
