@@ -5,6 +5,7 @@ Subcommands
 ``critical``  critical minor-axis torque T1* of a flat spin or nutated state (000 eqs. 25-27)
 ``simulate``  one recovery under a constant body-fixed torque: events, class, dE_max(inf)
 ``demo``      the papers' craft at 5 rpm: T1*, then the recoveries of 001 Table 1, figures
+``zones``     the zone map of 001 Fig. 2 over a (T1, T2) grid, or the zones of listed torques
 
 Bad input exits with status 2 and one line on stderr naming the bad value.
 """
@@ -21,6 +22,7 @@ import time
 DEFAULT_INERTIA = (200.0, 300.0, 400.0)
 DEFAULT_SPIN_RPM = 5.0
 DEFAULT_T_END = 200.0
+DEFAULT_ZONE_GRID = 128
 
 
 class CLIError(Exception):
@@ -75,6 +77,32 @@ def build_parser() -> argparse.ArgumentParser:
     _add_body_args(p)
     p.add_argument("--out", default="flatspin_demo", metavar="DIR",
                    help="folder for the figures (default ./flatspin_demo)")
+
+    p = sub.add_parser("zones", help="zone map of 001 Fig. 2 over a (T1, T2) grid, or "
+                                     "the zones of the torques in a CSV")
+    p.add_argument("--inertia", nargs=3, type=_finite_float, metavar=("A", "B", "C"),
+                   default=list(DEFAULT_INERTIA),
+                   help="principal inertias A < B < C [kg m^2] (default 200 300 400)")
+    p.add_argument("--spin-rpm", type=_finite_float, metavar="S", default=DEFAULT_SPIN_RPM,
+                   help="pure flat spin about +z at S rpm (default 5; negative S: about -z)")
+    p.add_argument("--grid", nargs="+", type=int, metavar="N", default=[DEFAULT_ZONE_GRID],
+                   help="N (N x N cells) or N1 N2 (N1 along T1) (default 128)")
+    p.add_argument("--t1-range", nargs=2, type=_finite_float, metavar=("LO", "HI"),
+                   default=[1.0, 40.0], help="T1 range [N m], LO > 0 (default 1 40)")
+    p.add_argument("--t2-range", nargs=2, type=_finite_float, metavar=("LO", "HI"),
+                   default=[-40.0, 40.0], help="T2 range [N m] (default -40 40)")
+    p.add_argument("--t-end", type=_finite_float, default=DEFAULT_T_END, metavar="S",
+                   help="horizon [s] (default 200)")
+    p.add_argument("--points", metavar="CSV",
+                   help="classify the torques of a CSV with header T1,T2[,T3] [N m] "
+                        "instead of a grid")
+    p.add_argument("--out", metavar="DIR",
+                   help="folder for the resumable sweep output (chunks, results.csv, "
+                        "settings.json); also the default place of the figure")
+    p.add_argument("--plot", metavar="FILE",
+                   help="zone-map figure (PNG; default zones.png in the current folder "
+                        "or in --out)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     return parser
 
 
@@ -331,6 +359,133 @@ def cmd_demo(args) -> int:
     return 0
 
 
+# -- zones -------------------------------------------------------------------------------
+
+
+def _read_points(path: str):
+    """Torques [N m] of a CSV with header T1,T2 or T1,T2,T3 (one row per torque)."""
+    import csv
+
+    import numpy as np
+
+    try:
+        with open(path, newline="") as f:
+            rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
+    except OSError as err:
+        raise CLIError(f"--points: cannot read {path!r}: {err.strerror}") from None
+    if not rows:
+        raise CLIError(f"--points: {path!r} is empty (need a header T1,T2,T3)")
+    header = [c.strip() for c in rows[0]]
+    if header not in (["T1", "T2"], ["T1", "T2", "T3"]):
+        raise CLIError(f"--points: header must be T1,T2,T3 (T3 optional), got {','.join(header)!r}")
+    if len(rows) == 1:
+        raise CLIError(f"--points: {path!r} lists no torques")
+    out = []
+    for line, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise CLIError(f"--points: line {line} has {len(row)} values, expected {len(header)}")
+        vals = []
+        for cell in row:
+            try:
+                v = float(cell)
+            except ValueError:
+                raise CLIError(f"--points: line {line}: not a number: {cell.strip()!r}") from None
+            if not math.isfinite(v):
+                raise CLIError(f"--points: line {line}: not a finite number: {cell.strip()!r}")
+            vals.append(v)
+        out.append(vals + [0.0] * (3 - len(vals)))
+    return np.asarray(out, dtype=float)
+
+
+def _zones_settings(args, grid) -> dict:
+    return {"inertia": list(args.inertia), "spin_rpm": args.spin_rpm, "grid": grid,
+            "t1_range": list(args.t1_range), "t2_range": list(args.t2_range),
+            "t_end": args.t_end}
+
+
+def cmd_zones(args) -> int:
+    if len(args.grid) not in (1, 2):
+        raise CLIError(f"--grid takes N or N1 N2, got {len(args.grid)} values")
+    n1, n2 = (args.grid * 2) if len(args.grid) == 1 else args.grid
+    if n1 < 2 or n2 < 2:
+        raise CLIError(f"--grid: need at least 2 points per axis, got {n1} x {n2}")
+    for name, (lo, hi) in (("--t1-range", args.t1_range), ("--t2-range", args.t2_range)):
+        if not lo < hi:
+            raise CLIError(f"{name}: need LO < HI [N m], got {lo:g} {hi:g}")
+    if not args.t1_range[0] > 0:
+        raise CLIError(f"--t1-range: T1 must be positive (001 sec. 3.1) [N m], got LO = "
+                       f"{args.t1_range[0]:g}")
+    if not args.t_end > 0:
+        raise CLIError(f"--t-end must be positive [s], got {args.t_end:g}")
+    if args.points and args.plot:
+        raise CLIError("--plot draws the grid map: leave out --points")
+    points = _read_points(args.points) if args.points else None
+    args.omega0 = None
+    craft, omega0, label = _craft_and_state(args)
+
+    from . import zonemap
+
+    try:
+        if points is not None:
+            r = zonemap.classify_points(craft, omega0, points, t_end=args.t_end,
+                                        out_dir=args.out)
+        else:
+            r = zonemap.zone_map(craft, omega0, t1_range=tuple(args.t1_range),
+                                 t2_range=tuple(args.t2_range), grid=(n1, n2),
+                                 t_end=args.t_end, out_dir=args.out,
+                                 progress=not args.json and sys.stderr.isatty())
+    except ValueError as err:  # e.g. --out holds a sweep of other settings
+        raise CLIError(str(err).splitlines()[0]) from None
+    counts = r.counts()
+    total = sum(counts.values())
+    payload = {"counts": counts}
+    if points is not None:
+        payload["cells"] = [
+            {"torque": [float(x) for x in T], "motion": name, "t_sep": _num(ts)}
+            for T, name, ts in zip(r.torques, r.names(), r.t_sep, strict=True)
+        ]
+    payload.update({"compile_s": round(r.compile_s, 3), "elapsed_s": round(r.elapsed_s, 3),
+                    "T_star": _num(r.T_star), "Omega0": _num(r.Omega0),
+                    **_zones_settings(args, None if points is not None else [n1, n2])})
+    if points is not None:
+        payload["points"] = args.points
+    plot = None
+    if points is None:
+        plot = args.plot or os.path.join(args.out or ".", "zones.png")
+        from .plots import plot_zone_map
+
+        fig = plot_zone_map(r, path=plot, label=label)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        payload["plot"] = plot
+    if args.out:
+        payload["out"] = args.out
+    what = (f"{total} torques from {args.points}" if points is not None
+            else f"{n1} x {n2} grid, T1 in [{args.t1_range[0]:g}, {args.t1_range[1]:g}], "
+                 f"T2 in [{args.t2_range[0]:g}, {args.t2_range[1]:g}] N m")
+    lines = [
+        "Zones of motion under a constant body-fixed torque (001 sec. 3, Fig. 2)",
+        "  spacecraft A, B, C = {:g}, {:g}, {:g} kg m^2; {}".format(*args.inertia, label),
+        f"  {what}; horizon {args.t_end:g} s",
+        f"  T* on the T1 axis  {r.T_star:.4f} N m",
+    ]
+    for name, n in counts.items():
+        lines.append(f"  {name:<22} {n:>8d}  {100.0 * n / max(total, 1):5.1f} %")
+    if points is not None:
+        lines.append("  cells:")
+        for T, name, ts in zip(r.torques, r.names(), r.t_sep, strict=True):
+            sep = "" if not math.isfinite(ts) else f"  t_sep = {ts:.3f} s"
+            lines.append("    T = ({:g}, {:g}, {:g}) N m  {}".format(*T, name) + sep)
+    lines.append(f"  time               {r.elapsed_s:.2f} s (compile {r.compile_s:.2f} s)")
+    if plot:
+        lines.append(f"  figure             {plot}")
+    if args.out:
+        lines.append(f"  results            {args.out} (results.csv, settings.json)")
+    _emit(args, payload, lines)
+    return 0
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     try:
@@ -341,9 +496,11 @@ def main(argv=None) -> int:
             print(__version__)
             return 0
         if args.command is None:
-            raise CLIError("choose a subcommand: critical, simulate or demo (see flatspin -h)")
+            raise CLIError("choose a subcommand: critical, simulate, demo or zones "
+                           "(see flatspin -h)")
         _setup_jax()
-        return {"critical": cmd_critical, "simulate": cmd_simulate, "demo": cmd_demo}[
+        return {"critical": cmd_critical, "simulate": cmd_simulate, "demo": cmd_demo,
+                "zones": cmd_zones}[
             args.command](args)
     except CLIError as err:
         print(f"flatspin: error: {err}", file=sys.stderr)

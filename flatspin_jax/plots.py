@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-__all__ = ["MOTION_COLORS", "plot_recovery"]
+__all__ = ["MOTION_COLORS", "plot_recovery", "plot_zone_map"]
 
 #: One colour per motion class, used consistently across figures.
 MOTION_COLORS = {
@@ -90,4 +90,139 @@ def plot_recovery(times, omegas, dE_max, events: dict, *, title: str = "", path=
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=120)
+    return fig
+
+
+#: Zone colours beyond MOTION_COLORS: the periodic solutions on the torque axes (a line, red
+#: as in 001 Fig. 2) and cells not recovered by t_end where 001 sec. 3.4 promises a later
+#: recovery.
+ZONE_EXTRA_COLORS = {"no_recovery_periodic": "#d62728", "no_recovery_pending": "#b9b9b9"}
+
+
+def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 16.0, 20.0, 30.0),
+                  green=(10.0, -10.0), label: str | None = None):
+    """The zones of motion in the (T1, T2) plane [N m] (001 Fig. 2, with the circles of
+    constant |T| and the green dot of 001 Fig. 6).
+
+    ``zmap`` is a :class:`flatspin_jax.zonemap.ZoneMap`. Drawn: the zone of every cell
+    (fast / slow recovery and divergent no-recovery in :data:`MOTION_COLORS`, cells without
+    a crossing by t_end in the fourth quadrant in grey), the periodic solutions on the axes
+    as a red line (T2 = 0 with 0 < T1 < T*, and T1 = 0: 001 sec. 3.2), the T* point (red
+    dot), circles |T| = ``circles`` [N m], the green dot ``green`` [N m] (001 sec. 4); the
+    secondary axes give mu_1 = T1 / (A Omega0^2) on top and mu_2 = T2 / (B Omega0^2) on
+    the right (001 sec. 3.1). ``label`` describes the initial state in the title.
+    Returns the figure; saves a PNG when ``path`` is given.
+    """
+    plt = _agg()
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    from .zonemap import ZONE_NAMES, ZONE_ORDER
+
+    colors = {**{"no_recovery_divergent": MOTION_COLORS["no_recovery"]}, **MOTION_COLORS,
+              **ZONE_EXTRA_COLORS}
+    t1, t2 = np.asarray(zmap.t1), np.asarray(zmap.t2)
+    Z = zmap.grid()
+    A, B, _ = zmap.settings.get("inertia", [None, None, None])
+    om2 = float(zmap.Omega0) ** 2
+    T_star = float(zmap.T_star)
+
+    def edges(c):
+        mid = 0.5 * (c[1:] + c[:-1])
+        return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
+
+    codes = sorted(ZONE_NAMES)
+    cmap = ListedColormap([colors[ZONE_NAMES[c]] for c in codes])
+    norm = BoundaryNorm(np.arange(len(codes) + 1) - 0.5, cmap.N)
+    fig, ax = plt.subplots(figsize=(7.6, 10.2))
+    e1, e2 = edges(t1), edges(t2)
+    ax.pcolormesh(e1, e2, Z.T, cmap=cmap, norm=norm, shading="flat", rasterized=True)
+    x_lo, x_hi = min(0.0, e1[0]), e1[-1]
+    y_lo, y_hi = e2[0], e2[-1]
+    # Periodic solutions on the axes (001 sec. 3.2): T1 = 0 (any T2), T2 = 0 below T*.
+    per = colors["no_recovery_periodic"]
+    if y_lo <= 0 <= y_hi:
+        ax.plot([max(x_lo, 0.0), min(T_star, x_hi)], [0, 0], color=per, lw=3.0,
+                solid_capstyle="butt", zorder=4)
+        ax.plot([min(T_star, x_hi), x_hi], [0, 0], color="k", lw=0.6, zorder=4)
+    if x_lo <= 0:
+        ax.plot([0, 0], [y_lo, y_hi], color=per, lw=3.0, solid_capstyle="butt", zorder=4)
+    # Circles of constant |T| (001 Fig. 6), labelled where they leave the top of the frame
+    # or, if inside it, at 60 deg.
+    th = np.linspace(-np.pi / 2, np.pi / 2, 721)
+    for r in circles:
+        ax.plot(r * np.cos(th), r * np.sin(th), color="k", lw=0.8, ls=(0, (4, 3)), zorder=3)
+        ang = math.radians(62)
+        ax.text(r * math.cos(ang), r * math.sin(ang), f"{r:g}", fontsize=8, ha="center",
+                va="center", zorder=5,
+                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
+    # The T* point and the green dot.
+    ax.plot([T_star], [0.0], "o", ms=8, color="#d62728", mec="k", mew=0.8, zorder=6)
+    ax.annotate(f"$T^*$ = {T_star:.2f} N m", (T_star, 0.0), xytext=(10, -16),
+                textcoords="offset points", fontsize=9, zorder=7,
+                bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="#d62728", alpha=0.9))
+    if green is not None:
+        g1, g2 = (float(v) for v in green)
+        ax.plot([g1], [g2], "o", ms=8, color="#2ca02c", mec="k", mew=0.8, zorder=6)
+        ax.annotate(f"T = ({g1:g}, {g2:g}) N m\n|T| = {math.hypot(g1, g2):.2f} N m",
+                    (g1, g2), xytext=(10, -22), textcoords="offset points", fontsize=8,
+                    zorder=7, bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="#2ca02c",
+                                        alpha=0.9))
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(y_lo, y_hi)
+    ax.set_aspect("equal")
+    ax.set_xlabel("$T_1$ (minor axis x) [N m]")
+    ax.set_ylabel("$T_2$ (intermediate axis y) [N m]")
+    if A is not None and om2 > 0:
+        sx = ax.secondary_xaxis("top", functions=(lambda x: x / (A * om2),
+                                                  lambda m: m * (A * om2)))
+        sx.set_xlabel("$\\mu_1 = T_1 / (A\\,\\Omega_0^2)$")
+        sy = ax.secondary_yaxis("right", functions=(lambda y: y / (B * om2),
+                                                    lambda m: m * (B * om2)))
+        sy.set_ylabel("$\\mu_2 = T_2 / (B\\,\\Omega_0^2)$")
+    # Legend: one entry per zone with its share of the cells, then the markers.
+    counts = zmap.counts()
+    total = max(1, sum(counts.values()))
+    explain = {
+        "fast_recovery": "fast recovery (crossing in the 1st nutation revolution)",
+        "slow_recovery": "slow recovery (crossing after the 2nd min of $\\omega_1$)",
+        "no_recovery_divergent": "no recovery, divergent (spin-up about z, 001 Fig. 3)",
+        "no_recovery_periodic": "no recovery, periodic (single-axis torque, 001 §3.2)",
+        "no_recovery_pending": f"no crossing by t = {zmap.t_end:g} s "
+                               "(recovers later, 001 §3.4)",
+    }
+    handles = []
+    for code in ZONE_ORDER:
+        name = ZONE_NAMES[code]
+        n = counts.get(name, 0)
+        share = f"{n} cells, {100.0 * n / total:.1f} %"
+        if name == "no_recovery_periodic":  # a line: only on-axis grid cells count
+            handles.append(Line2D([], [], color=colors[name], lw=3.0, label=(
+                f"{explain[name]}: T1 = 0, or T2 = 0 with T1 < $T^*$"
+                + (f"; {share}" if n else ""))))
+        elif n or name != "no_recovery_pending":
+            handles.append(Patch(fc=colors[name], ec="none", label=f"{explain[name]}: {share}"))
+    handles.append(Line2D([], [], marker="o", ls="", color="#d62728", mec="k",
+                          label=f"$T^*$ = {T_star:.2f} N m (critical torque on x, 001 eq. 24)"))
+    if green is not None:
+        handles.append(Line2D([], [], marker="o", ls="", color="#2ca02c", mec="k",
+                              label="T = (10, -10) N m, fast with |T| < $T^*$ (001 §4)"
+                              if tuple(green) == (10.0, -10.0) else f"T = {tuple(green)} N m"))
+    handles.append(Line2D([], [], color="k", lw=0.8, ls=(0, (4, 3)),
+                          label="|T| = " + ", ".join(f"{r:g}" for r in circles) + " N m"))
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=1,
+              fontsize=8, frameon=False)
+    if title is None:
+        inertia = zmap.settings.get("inertia")
+        rpm = float(zmap.Omega0) * 60.0 / (2.0 * math.pi)
+        body = ("A, B, C = {:g}, {:g}, {:g} kg m$^2$".format(*inertia) if inertia else "")
+        state = label or f"flat spin {rpm:g} rpm"
+        title = (f"Zones of motion under an equatorial torque (001 Fig. 2)\n{body}; {state}; "
+                 f"t$_{{end}}$ = {zmap.t_end:g} s; {Z.shape[0]} x {Z.shape[1]} cells")
+    ax.set_title(title, fontsize=10, pad=34)
+    ax.grid(alpha=0.25, lw=0.5)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=130)
     return fig

@@ -1,0 +1,495 @@
+"""The batch engine: chunked, resumable, optionally sharded sweeps of
+:func:`flatspin_jax.taylor.classify_batch` over many constant body-fixed torques.
+
+:func:`run_sweep` classifies the recovery of one craft from one initial state under each
+torque ``torques[i]`` [N m] (for example the cells of a (T1, T2) zone map, 001 Fig. 2)
+and returns a :class:`SweepResult` with, per cell, the motion class, ``t_sep``,
+``t_first_min_w1``, ``t_second_min_w1`` [s], the Taylor steps and an ``ok`` flag (the
+rules of :mod:`flatspin_jax.taylor` / :mod:`flatspin_jax.classify`).
+
+**Chunks.** The cells run at most ``chunk_size`` at a time, so memory is bounded for any
+N. Chunk ``i`` of ``n_chunks = ceil(N / chunk_size)`` holds the strided cells
+``i, i + n_chunks, i + 2 n_chunks, ...``, so every chunk samples the whole torque
+range: the chunks then take similar times (an honest ETA) and have similar numbers of
+events to locate, so ``classify_batch``'s event-location kernel, compiled per
+power-of-two-ish record bucket, is rarely recompiled (a 64^2 map in 4 contiguous chunks
+compiled it 4 times, strided once). Chunks hold ``ceil(N / n_chunks)`` cells (the
+recorded ``chunk_size``); shorter ones are padded with copies of their last torque and
+the padding dropped, so one compiled lane loop serves every chunk.
+
+**Output folder and resume.** With ``out_dir``, each chunk is written as soon as it
+finishes to ``chunk_{i:05d}.npz`` (arrays ``motion, t_sep, t_first_min_w1,
+t_second_min_w1, n_steps, ok, torque`` of the chunk's real cells, ``cells`` their indices
+in the input, plus the settings and
+their sha256 ``settings_hash``), atomically (temp file + rename), and at the end
+``results.csv`` (header ``T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps``, motion by
+name, ``nan`` where an event did not occur) and ``settings.json``. A rerun with the same
+``out_dir`` and settings (``resume=True``) loads the chunk files already there and
+computes only the missing ones; an interrupted sweep therefore resumes where it
+stopped. The settings that must match are the craft (A, B, C), ``omega0``, ``t_end``,
+``tol``, ``dtype``, the number of chunks, N, the sha256 of the torques and the caller's
+``settings`` dict; any difference raises ``ValueError`` naming the keys.
+``resume=False`` deletes this module's files in ``out_dir`` and starts again.
+
+**Precision.** float64 by default (needs ``jax.config.update("jax_enable_x64", True)``;
+without it a ValueError asks for it or for ``dtype=jnp.float32``). ``dtype=jnp.float32``
+(Taylor tol 1e-6) agrees with float64 on the paper-craft zone map (T1 in [1, 40], T2 in
+[-40, 40] N m, 5 rpm about +z, 200 s): 100 % of the classes and ``t_sep`` within 1.2e-6
+relative on the 12 x 12 grid (tests/test_sweep.py, which asserts >= 99.5 % and 1e-4);
+the Taylor engine's benchmark reported 100 % and 3.6e-5 on the 128^2 map.
+
+**Devices.** With more than one local device (``len(jax.local_devices()) > 1``) every
+chunk is sharded over all of them: ``classify_batch(devices=...)`` puts the cell axis on
+a 1-D ``jax.sharding.Mesh`` (``NamedSharding(mesh, PartitionSpec("d"))``) and runs one
+lock-step loop per device under ``jax.shard_map``; ``chunk_size`` is rounded up to a
+multiple of the device count. Results are identical to one device (tested with 4 forced
+CPU devices). On a CPU host the default single device is the fast choice: XLA's thread
+pool already runs the step on every core; forced host devices only help testing.
+
+**Several hosts.** Call ``jax.distributed.initialize()`` (coordinator address, number of
+processes, process id; automatic on SLURM / TPU pods) at the top of the script and run
+the same script on every host. Chunk ``i`` is then computed by process
+``i % jax.process_count()`` on its own local devices (sharded as above), so the hosts
+share the work without cross-host traffic in the hot loop; at the end the per-process
+results are combined with ``jax.experimental.multihost_utils.process_allgather``, so
+every process returns the full :class:`SweepResult`. With ``out_dir`` use a folder on
+a shared file system: each process writes its own chunk files, process 0 writes
+``results.csv`` and ``settings.json``, and a rerun resumes as on one host. (The
+multi-host path follows the JAX multi-process model but is untested here: the test
+machine has one host.)
+
+Per-cell initial states, inertias or spins are not varied yet: ``omega0`` is one (3,)
+state for the whole sweep (``classify_batch`` takes one state).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import operator
+import os
+import sys
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import ArrayLike
+
+from .body import Spacecraft
+from .classify import MOTION_NAMES
+from .taylor import classify_batch
+
+__all__ = ["SweepResult", "run_sweep"]
+
+_CSV_HEADER = "T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps"
+_FIELDS = ("motion", "t_sep", "t_first_min_w1", "t_second_min_w1", "n_steps", "ok")
+_HASHED = ("craft", "omega0", "t_end", "tol", "dtype", "n_chunks", "N", "torques_sha256")
+# Recorded in settings.json, not part of the resume check (the chunk membership depends on
+# n_chunks and N only, so a folder resumes on another device count with the same chunks).
+_META = ("settings_hash", "flatspin_jax_version", "jax_version", "n_devices", "n_processes",
+         "chunk_size", "compile_s", "elapsed_s", "n_computed")
+
+
+class SweepResult(eqx.Module):
+    """Per-cell results of :func:`run_sweep` (numpy arrays of shape (N,), input order).
+
+    ``motion`` int32 codes of :data:`flatspin_jax.classify.MOTION_NAMES`; ``t_sep``,
+    ``t_first_min_w1``, ``t_second_min_w1`` [s] float64, NaN when the event did not occur
+    (module :mod:`flatspin_jax.taylor`); ``n_steps`` Taylor steps; ``ok`` False if a cell
+    hit the step limit. ``compile_s`` [s] time spent tracing and compiling in this call,
+    ``elapsed_s`` [s] its wall time (both 0-ish when everything was resumed from files);
+    ``n_cells`` = N; ``n_computed`` cells computed in this call (the rest were loaded);
+    ``settings`` the dict written to ``settings.json``.
+    """
+
+    motion: np.ndarray
+    t_sep: np.ndarray
+    t_first_min_w1: np.ndarray
+    t_second_min_w1: np.ndarray
+    n_steps: np.ndarray
+    ok: np.ndarray
+    compile_s: float
+    elapsed_s: float
+    n_cells: int
+    n_computed: int
+    settings: dict
+
+    def counts(self) -> dict[str, int]:
+        """Cells per motion class name (every class present, zeros included)."""
+        return {name: int(np.count_nonzero(self.motion == code))
+                for code, name in MOTION_NAMES.items()}
+
+
+# -- compile-time accounting ---------------------------------------------------------------
+
+_COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
+                   "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                   "/jax/core/compile/backend_compile_duration")
+_compile_total = [0.0]
+_listening = [False]
+
+
+def _on_event(event, duration, **_):
+    if event in _COMPILE_EVENTS:
+        _compile_total[0] += duration
+
+
+def _compile_seconds() -> float:
+    """Seconds spent tracing/lowering/compiling since the first call (all jits)."""
+    if not _listening[0]:
+        jax.monitoring.register_event_duration_secs_listener(_on_event)
+        _listening[0] = True
+    return _compile_total[0]
+
+
+# -- validation and settings ---------------------------------------------------------------
+
+
+def _check_inputs(craft, omega0, torques, t_end, chunk_size, tol, settings):
+    if not isinstance(craft, Spacecraft):
+        raise ValueError(f"craft must be a Spacecraft, got {type(craft).__name__}")
+    T = np.asarray(torques, dtype=np.float64)
+    if T.ndim != 2 or T.shape[1] != 3:
+        raise ValueError(f"torques must have shape (N, 3), got {T.shape}")
+    if T.shape[0] == 0:
+        raise ValueError("torques is empty (N = 0)")
+    if not np.all(np.isfinite(T)):
+        bad = np.argwhere(~np.isfinite(T))[0]
+        raise ValueError(f"torques must be finite, got {T[bad[0], bad[1]]} at {tuple(bad)}")
+    w0 = np.asarray(omega0, dtype=np.float64)
+    if w0.ndim == 2 and w0.shape == T.shape:
+        raise ValueError("per-cell initial states (omega0 of shape (N, 3)) are not supported "
+                         "yet: classify_batch takes one (3,) state")
+    if w0.shape != (3,):
+        raise ValueError(f"omega0 must have shape (3,), got {w0.shape}")
+    if not np.all(np.isfinite(w0)):
+        raise ValueError(f"omega0 must be finite, got {w0}")
+    if isinstance(chunk_size, bool):
+        raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
+    try:
+        cs = operator.index(chunk_size)
+    except TypeError:
+        raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}") from None
+    if cs <= 0:
+        raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
+    try:
+        te = float(t_end)
+    except (TypeError, ValueError):
+        raise ValueError(f"t_end must be a number, got {t_end!r}") from None
+    if not (math.isfinite(te) and te > 0):
+        raise ValueError(f"t_end must be finite and > 0, got {t_end!r}")
+    if tol is not None and not (0 < float(tol) < 1):
+        raise ValueError(f"need 0 < tol < 1, got {tol!r}")
+    if settings is not None and not isinstance(settings, dict):
+        raise ValueError(f"settings must be a dict or None, got {type(settings).__name__}")
+    return T, w0, cs, te
+
+
+def _resolve_dtype(dtype):
+    x64 = bool(jax.config.jax_enable_x64)
+    dt = jnp.dtype(jnp.float64 if dtype is None else dtype)
+    if dt not in (jnp.dtype(jnp.float32), jnp.dtype(jnp.float64)):
+        raise ValueError(f"dtype must be float32 or float64, got {dt}")
+    if dt == jnp.float64 and not x64:
+        raise ValueError('float64 needs jax.config.update("jax_enable_x64", True) '
+                         "(or pass dtype=jnp.float32)")
+    return dt
+
+
+def _jsonable(x):
+    try:
+        return json.loads(json.dumps(x, allow_nan=True))
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"settings must be JSON-serializable: {e}") from None
+
+
+def _settings_hash(core: dict) -> str:
+    return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()
+
+
+def _diff(old: dict, new: dict) -> list[str]:
+    keys = sorted(set(old) | set(new))
+    return [f"{k}: {old.get(k, '<absent>')!r} in the folder vs {new.get(k, '<absent>')!r} now"
+            for k in keys if old.get(k, "<absent>") != new.get(k, "<absent>")]
+
+
+def _mismatch(where: str, old: dict, new: dict) -> ValueError:
+    lines = _diff(old, new)
+    return ValueError(f"out_dir holds a sweep with different settings ({where}): "
+                      + "; ".join(lines) + " - use another out_dir or resume=False")
+
+
+# -- files ---------------------------------------------------------------------------------
+
+
+def _chunk_path(out_dir, i):
+    return os.path.join(out_dir, f"chunk_{i:05d}.npz")
+
+
+def _write_chunk(out_dir, i, arrays, core_json, digest):
+    path = _chunk_path(out_dir, i)
+    tmp = path + f".tmp{os.getpid()}"
+    with open(tmp, "wb") as f:
+        np.savez(f, **arrays, settings=np.asarray(core_json), settings_hash=np.asarray(digest),
+                 index=np.asarray(i))
+    os.replace(tmp, path)
+
+
+def _read_chunk(path):
+    """The chunk's arrays, or None if the file is unreadable (then it is recomputed)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError):
+        return None
+
+
+def _write_csv(path, T, res):
+    names = np.array([MOTION_NAMES[int(c)] for c in range(len(MOTION_NAMES))])
+    tmp = path + f".tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        f.write(_CSV_HEADER + "\n")
+        for row in zip(*T.T.tolist(), names[res["motion"]].tolist(), res["t_sep"].tolist(),
+                       res["t_first_min_w1"].tolist(), res["n_steps"].tolist(), strict=True):
+            f.write(f"{row[0]!r},{row[1]!r},{row[2]!r},{row[3]},{row[4]!r},{row[5]!r},"
+                    f"{int(row[6])}\n")
+    os.replace(tmp, path)
+
+
+def _write_json(path, obj):
+    tmp = path + f".tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2, sort_keys=True)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _clear(out_dir):
+    for name in os.listdir(out_dir):
+        if (name.startswith("chunk_") and name.endswith(".npz")) or name in (
+                "results.csv", "settings.json"):
+            os.remove(os.path.join(out_dir, name))
+
+
+# -- progress ------------------------------------------------------------------------------
+
+
+class _Progress:
+    """One line on stderr, rewritten with \\r per chunk: cells done / total, rate, ETA."""
+
+    def __init__(self, total, enabled):
+        self.total, self.enabled = total, enabled
+        self.t0 = time.perf_counter()
+        self.computed = 0
+
+    def update(self, done, computed_now):
+        self.computed += computed_now
+        if not self.enabled:
+            return
+        dt = time.perf_counter() - self.t0
+        rate = self.computed / dt if dt > 0 and self.computed else 0.0
+        left = self.total - done
+        eta = _hms(left / rate) if rate > 0 else "--:--:--"
+        pct = 100.0 * done / self.total
+        sys.stderr.write(f"\rsweep {done}/{self.total} cells ({pct:5.1f} %) "
+                         f"{rate:,.0f} cells/s ETA {eta}   ")
+        sys.stderr.flush()
+
+    def close(self):
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _hms(s):
+    s = int(round(s))
+    return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+# -- the sweep -----------------------------------------------------------------------------
+
+
+def run_sweep(
+    craft: Spacecraft,
+    omega0: ArrayLike,
+    torques: ArrayLike,
+    *,
+    t_end: float = 200.0,
+    chunk_size: int = 16384,
+    out_dir: str | os.PathLike | None = None,
+    resume: bool = True,
+    progress: bool = False,
+    dtype=None,
+    tol: float | None = None,
+    settings: dict | None = None,
+) -> SweepResult:
+    """Classify the recoveries of ``craft`` from ``omega0`` [rad/s] (one (3,) state)
+    under each constant body-fixed torque ``torques[i]`` [N m] (shape (N, 3)) over
+    0 <= t <= ``t_end`` [s] (module docstring).
+
+    ``chunk_size``: the most cells per chunk (clipped to N, rounded up to a multiple of
+    the local device count; chunks are strided, module docstring); ``out_dir`` writes
+    chunk files, ``results.csv`` and ``settings.json`` and, with ``resume=True``, reuses
+    finished chunk files of the same settings; ``progress=True`` prints a progress line
+    (cells, cells/s, ETA) on stderr. ``dtype``
+    float64 (default, needs x64) or float32; ``tol`` the local Taylor tolerance (default
+    1e-13 in float64, 1e-6 in float32). ``settings``: an optional JSON-serializable dict
+    (e.g. the CLI's grid) recorded in ``settings.json`` and part of the resume check.
+    Multi-device and multi-host use: module docstring.
+    """
+    t_start = time.perf_counter()
+    c_start = _compile_seconds()
+    T, w0, cs, te = _check_inputs(craft, omega0, torques, t_end, chunk_size, tol, settings)
+    dt = _resolve_dtype(dtype)
+    if tol is None:
+        tol = 1e-13 if dt == jnp.float64 else 1e-6
+    tol = float(tol)
+    extra = _jsonable(settings or {})
+    clash = sorted(set(extra) & (set(_HASHED) | set(_META)))
+    if clash:
+        raise ValueError(f"settings keys {clash} are reserved by run_sweep")
+
+    n = T.shape[0]
+    devices = jax.local_devices()
+    nd = len(devices)
+    nproc, pid = jax.process_count(), jax.process_index()
+    n_chunks = _ceil_div(n, _ceil_div(min(cs, n), nd) * nd)
+    cs = _ceil_div(_ceil_div(n, n_chunks), nd) * nd  # as even as the chunk count allows
+
+    core = {
+        "craft": {"A": float(craft.A), "B": float(craft.B), "C": float(craft.C)},
+        "omega0": [float(v) for v in w0],
+        "t_end": te,
+        "tol": tol,
+        "dtype": dt.name,
+        "n_chunks": int(n_chunks),
+        "N": int(n),
+        "torques_sha256": hashlib.sha256(np.ascontiguousarray(T).tobytes()).hexdigest(),
+        **extra,
+    }
+    core = _jsonable(core)
+    core_json = json.dumps(core, sort_keys=True)
+    digest = _settings_hash(core)
+
+    out = {
+        "motion": np.zeros(n, np.int32),
+        "t_sep": np.full(n, np.nan),
+        "t_first_min_w1": np.full(n, np.nan),
+        "t_second_min_w1": np.full(n, np.nan),
+        "n_steps": np.zeros(n, np.int64),
+        "ok": np.zeros(n, bool),
+    }
+    have = np.zeros(n_chunks, bool)
+
+    if out_dir is not None:
+        out_dir = os.fspath(out_dir)
+        os.makedirs(out_dir, exist_ok=True)
+        if not resume:
+            if pid == 0:
+                _clear(out_dir)
+        else:
+            _check_folder(out_dir, core, digest, n_chunks, have, out)
+
+    sizes = [len(range(i, n, n_chunks)) for i in range(n_chunks)]
+    done = int(sum(sizes[i] for i in np.nonzero(have)[0]))
+    prog = _Progress(n, progress and pid == 0)
+    prog.update(done, 0)
+    n_computed = 0
+    try:
+        for i in range(n_chunks):
+            if have[i] or i % nproc != pid:
+                continue
+            cells = np.arange(i, n, n_chunks)
+            rows = T[cells]
+            pad = cs - cells.size
+            if pad:
+                rows = np.concatenate([rows, np.repeat(rows[-1:], pad, axis=0)])
+            r = classify_batch(craft, w0, rows, t_end=te, tol=tol, dtype=dt,
+                               devices=devices)
+            for k in _FIELDS:
+                out[k][cells] = np.asarray(getattr(r, k))[:cells.size]
+            have[i] = True
+            if out_dir is not None:
+                chunk = {k: out[k][cells] for k in _FIELDS}
+                _write_chunk(out_dir, i, dict(chunk, torque=T[cells], cells=cells), core_json,
+                             digest)
+            done += cells.size
+            n_computed += cells.size
+            prog.update(done, cells.size)
+    finally:
+        prog.close()
+
+    if nproc > 1:
+        out, have = _gather(out, have, n_chunks, n)
+
+    compile_s = _compile_seconds() - c_start
+    elapsed_s = time.perf_counter() - t_start
+    meta = dict(core, settings_hash=digest, chunk_size=int(cs), n_devices=int(nd),
+                n_processes=int(nproc), flatspin_jax_version=_package_version(),
+                jax_version=jax.__version__, compile_s=float(compile_s),
+                elapsed_s=float(elapsed_s), n_computed=int(n_computed))
+    if out_dir is not None and pid == 0:
+        _write_csv(os.path.join(out_dir, "results.csv"), T, out)
+        _write_json(os.path.join(out_dir, "settings.json"), meta)
+    return SweepResult(**out, compile_s=float(compile_s), elapsed_s=float(elapsed_s),
+                       n_cells=int(n), n_computed=int(n_computed), settings=meta)
+
+
+def _check_folder(out_dir, core, digest, n_chunks, have, out):
+    """Load the finished chunks of this sweep from ``out_dir``; raise on other settings."""
+    spath = os.path.join(out_dir, "settings.json")
+    if os.path.exists(spath):
+        with open(spath) as f:
+            old = json.load(f)
+        old_core = {k: v for k, v in old.items() if k not in _META}
+        if old.get("settings_hash") != digest or old_core != core:
+            raise _mismatch("settings.json", old_core, core)
+    n = out["motion"].shape[0]
+    for name in sorted(os.listdir(out_dir)):
+        if not (name.startswith("chunk_") and name.endswith(".npz")):
+            continue
+        z = _read_chunk(os.path.join(out_dir, name))
+        if z is None:
+            continue
+        if str(z["settings_hash"]) != digest:
+            raise _mismatch(name, json.loads(str(z["settings"])), core)
+        i = int(z["index"])
+        if not 0 <= i < n_chunks:
+            continue
+        cells = np.arange(i, n, n_chunks)
+        if not np.array_equal(z.get("cells"), cells):
+            continue
+        for k in _FIELDS:
+            out[k][cells] = z[k]
+        have[i] = True
+
+
+def _ceil_div(a, b):
+    return -(-a // b)
+
+
+def _gather(out, have, n_chunks, n):
+    """Combine the per-process results (multi-host): each chunk from the process that has
+    it."""
+    from jax.experimental import multihost_utils
+
+    owned = have[np.arange(n) % n_chunks]
+    g_have = np.asarray(multihost_utils.process_allgather(owned))  # (P, N)
+    src = np.argmax(g_have, axis=0)
+    res = {}
+    for k, v in out.items():
+        g = np.asarray(multihost_utils.process_allgather(v))
+        res[k] = g[src, np.arange(n)]
+    return res, np.asarray(multihost_utils.process_allgather(have)).any(axis=0)
+
+
+def _package_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("flatspin_jax")
+    except PackageNotFoundError:
+        return "0.0.0+unknown"

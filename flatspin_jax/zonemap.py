@@ -1,0 +1,267 @@
+"""The zones of motion in the equatorial-torque plane (001 sec. 3, Fig. 2 and Fig. 6).
+
+A craft A < B < C [kg m^2] starts spinning about its major axis z (a pure flat spin
+omega0 = (0, 0, Omega0) [rad/s] in the paper) and a constant body-fixed torque
+T = (T1, T2, T3) [N m] acts from t = 0. Every torque of a grid (or of a list) is
+classified by the batch engine into the motion classes of :mod:`flatspin_jax.classify`
+over 0 <= t <= t_end [s], and the no-recovery class is split as the paper does:
+
+* ``no_recovery_periodic`` - no crossing, *single-axis* torque: T2 = 0 (then T1 < T*) or
+  T1 = 0 (any T2), T3 = 0. 001 sec. 3.2 / 3.5a: dE_max (T1 alone) or dE_sep (T2 alone) is
+  a first integral and the motion is periodic about z; periodic solutions occur only on
+  these axes (the red segment of Fig. 2);
+* ``no_recovery_divergent`` - no crossing, off the axes, m2 w3(0) > 0 (the first quadrant
+  of Fig. 2 for a spin about +z): the spin-up about z of 001 sec. 3.3 / 3.5c, Fig. 3, in
+  which all three rates grow without bound;
+* ``no_recovery_pending`` - no crossing by ``t_end``, off the axes, m2 w3(0) < 0 (fourth
+  quadrant): 001 sec. 3.4 / 3.5d proves that a transition *always* takes place there, only
+  later than ``t_end`` (near the axes it takes > 300 s, 001 Fig. 4b), so these cells are
+  neither periodic nor divergent and are reported apart. A longer ``t_end`` shrinks them;
+* ``fast_recovery`` / ``slow_recovery`` as in :mod:`flatspin_jax.classify` (crossing
+  before / after the second w1 minimum; 001 sec. 3.4, Table 2).
+
+The normalized plane of 001 sec. 3.1 (and eq. 47) is mu_j = m_j / Omega0^2 [-] with
+m_j = T_j / I_j [rad/s^2] and Omega0 = |H0| / C [rad/s] (= w3(0) for a pure flat spin).
+The T* point on the T1 axis is the critical minor-axis torque (000 eqs. 25-27, 001
+eq. 24): 16.22 N m for the paper craft at 5 rpm.
+
+Units: inertias kg m^2, torques N m, rates rad/s, times s; mu dimensionless.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from .body import Spacecraft
+from .classify import FAST_RECOVERY, MOTION_NAMES, NO_RECOVERY, SLOW_RECOVERY
+
+__all__ = [
+    "NO_RECOVERY_DIVERGENT", "FAST_RECOVERY", "SLOW_RECOVERY", "NO_RECOVERY_PERIODIC",
+    "NO_RECOVERY_PENDING", "ZONE_NAMES", "TorqueGrid", "ZoneResult", "ZoneMap",
+    "spin_rate", "torque_to_mu", "mu_to_torque", "torque_grid", "t_star", "split_zones",
+    "classify_points", "zone_map",
+]
+
+#: Zone codes. 1 and 2 are the motion codes of :mod:`flatspin_jax.classify`; 0 (the motion
+#: code of no_recovery) is kept for its divergent part.
+NO_RECOVERY_DIVERGENT = NO_RECOVERY
+NO_RECOVERY_PERIODIC = 3
+NO_RECOVERY_PENDING = 4
+ZONE_NAMES = {
+    NO_RECOVERY_DIVERGENT: "no_recovery_divergent",
+    FAST_RECOVERY: MOTION_NAMES[FAST_RECOVERY],
+    SLOW_RECOVERY: MOTION_NAMES[SLOW_RECOVERY],
+    NO_RECOVERY_PERIODIC: "no_recovery_periodic",
+    NO_RECOVERY_PENDING: "no_recovery_pending",
+}
+#: Order used in counts, legends and summaries.
+ZONE_ORDER = (FAST_RECOVERY, SLOW_RECOVERY, NO_RECOVERY_DIVERGENT, NO_RECOVERY_PERIODIC,
+              NO_RECOVERY_PENDING)
+
+
+# -- the normalized plane ----------------------------------------------------------------
+
+
+def spin_rate(craft: Spacecraft, omega0) -> float:
+    """Omega0 = |H0| / C [rad/s] of an initial state [rad/s] (w3(0) for a pure flat spin)."""
+    w = np.asarray(omega0, dtype=np.float64)
+    inertia = np.array([float(craft.A), float(craft.B), float(craft.C)])
+    return float(np.linalg.norm(inertia * w) / inertia[2])
+
+
+def torque_to_mu(craft: Spacecraft, omega0, torques) -> np.ndarray:
+    """mu_j = T_j / (I_j Omega0^2) [-] (001 sec. 3.1, eq. 47) of torques [N m], shape (..., k)
+    with k = 2 (T1, T2) or 3."""
+    T = np.asarray(torques, dtype=np.float64)
+    inertia = np.array([float(craft.A), float(craft.B), float(craft.C)])[: T.shape[-1]]
+    return T / (inertia * spin_rate(craft, omega0) ** 2)
+
+
+def mu_to_torque(craft: Spacecraft, omega0, mu) -> np.ndarray:
+    """Torques T_j = I_j Omega0^2 mu_j [N m] of normalized torques mu (..., 2 or 3); the
+    inverse of :func:`torque_to_mu`."""
+    mu = np.asarray(mu, dtype=np.float64)
+    inertia = np.array([float(craft.A), float(craft.B), float(craft.C)])[: mu.shape[-1]]
+    return mu * inertia * spin_rate(craft, omega0) ** 2
+
+
+class TorqueGrid(NamedTuple):
+    """``t1`` (n1,), ``t2`` (n2,) [N m] and ``torques`` (n1 n2, 3) [N m], cell (i, j) at row
+    i n2 + j, T3 = 0."""
+
+    t1: np.ndarray
+    t2: np.ndarray
+    torques: np.ndarray
+
+
+def torque_grid(t1_range, t2_range, n1: int, n2: int) -> TorqueGrid:
+    """An n1 x n2 grid of equatorial torques [N m], both ends of each range included."""
+    n1, n2 = int(n1), int(n2)
+    if n1 < 2 or n2 < 2:
+        raise ValueError(f"grid needs >= 2 points per axis, got {n1} x {n2}")
+    for name, (lo, hi) in (("t1_range", t1_range), ("t2_range", t2_range)):
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ValueError(f"{name} needs finite LO < HI, got ({lo}, {hi})")
+    t1 = np.linspace(float(t1_range[0]), float(t1_range[1]), n1)
+    t2 = np.linspace(float(t2_range[0]), float(t2_range[1]), n2)
+    g1, g2 = np.meshgrid(t1, t2, indexing="ij")
+    torques = np.stack([g1.ravel(), g2.ravel(), np.zeros(g1.size)], axis=1)
+    return TorqueGrid(t1, t2, torques)
+
+
+def t_star(craft: Spacecraft, omega0) -> float:
+    """Critical torque T* [N m] on the T1 axis (001 eq. 24, 000 eqs. 25-27): the closed form
+    :func:`~flatspin_jax.analytic.equatorial.T1_star_flat` for a pure flat spin, else
+    :func:`~flatspin_jax.analytic.minor_axis.critical_torque`."""
+    from .analytic import equatorial, minor_axis
+
+    w = np.asarray(omega0, dtype=np.float64)
+    if w[0] == 0 and w[1] == 0:
+        return float(equatorial.T1_star_flat(craft, abs(float(w[2]))))
+    return float(minor_axis.critical_torque(craft, w)[0])
+
+
+def split_zones(motion, torques, omega0) -> np.ndarray:
+    """Zone codes (module docstring) from motion codes (N,) and torques (N, 3) [N m]."""
+    motion = np.asarray(motion)
+    T = np.asarray(torques, dtype=np.float64)
+    w3 = float(np.asarray(omega0, dtype=np.float64)[2])
+    none = motion == NO_RECOVERY
+    single = (T[:, 2] == 0) & ((T[:, 0] == 0) | (T[:, 1] == 0))
+    spin_up = T[:, 1] * w3 > 0
+    zone = motion.astype(np.int32).copy()
+    zone[none & single] = NO_RECOVERY_PERIODIC
+    zone[none & ~single & spin_up] = NO_RECOVERY_DIVERGENT
+    zone[none & ~single & ~spin_up] = NO_RECOVERY_PENDING
+    return zone
+
+
+def _counts(zone) -> dict:
+    zone = np.asarray(zone).ravel()
+    return {ZONE_NAMES[z]: int(np.sum(zone == z)) for z in ZONE_ORDER}
+
+
+# -- the engine --------------------------------------------------------------------------
+
+
+def _bucket(n: int) -> int:
+    """Batch size padded to a multiple of 256 (one compiled lane loop for short lists)."""
+    return max(256, -(-n // 256) * 256)
+
+
+def _engine(craft, omega0, torques, *, t_end, out_dir=None, resume=True, progress=False,
+            dtype=None, tol=None, settings=None) -> dict:
+    """The one adapter to the batch engine :func:`flatspin_jax.sweep.run_sweep`.
+
+    Without ``out_dir`` a list is padded (copies of its last torque) to a multiple of 256
+    cells so that short point lists share one compilation; with ``out_dir`` the torques go
+    as they are, so the folder's chunk files, ``results.csv`` and ``settings.json`` hold
+    exactly these cells and a rerun resumes. Returns numpy arrays motion, t_sep, n_steps,
+    ok and the seconds compile_s, elapsed_s of the call."""
+    from .sweep import run_sweep
+
+    torques = np.asarray(torques, dtype=np.float64)
+    n = torques.shape[0]
+    rows = torques
+    if out_dir is None and n % 256:
+        rows = np.concatenate([torques, np.repeat(torques[-1:], _bucket(n) - n, axis=0)])
+    r = run_sweep(craft, omega0, rows, t_end=t_end, out_dir=out_dir, resume=resume,
+                  progress=progress, dtype=dtype, tol=tol, settings=settings)
+    return dict(motion=np.asarray(r.motion)[:n], t_sep=np.asarray(r.t_sep)[:n],
+                n_steps=np.asarray(r.n_steps)[:n], ok=np.asarray(r.ok)[:n],
+                compile_s=float(r.compile_s), elapsed_s=float(r.elapsed_s))
+
+
+# -- results -----------------------------------------------------------------------------
+
+
+@dataclass
+class ZoneResult:
+    """Zones of a list of torques: ``torques`` (N, 3) [N m], ``zone`` (N,) zone codes,
+    ``motion`` (N,) motion codes, ``t_sep`` (N,) [s] (NaN without a crossing),
+    ``n_steps``, ``ok``; ``mu`` (N, 3) normalized torques [-]; ``T_star`` [N m],
+    ``Omega0`` [rad/s]; ``compile_s``, ``elapsed_s`` [s] of the engine call."""
+
+    torques: np.ndarray
+    zone: np.ndarray
+    motion: np.ndarray
+    t_sep: np.ndarray
+    n_steps: np.ndarray
+    ok: np.ndarray
+    mu: np.ndarray
+    T_star: float
+    Omega0: float
+    t_end: float
+    compile_s: float
+    elapsed_s: float
+    settings: dict = field(default_factory=dict)
+
+    def counts(self) -> dict:
+        """Cells per zone name."""
+        return _counts(self.zone)
+
+    def names(self) -> list[str]:
+        return [ZONE_NAMES[int(z)] for z in self.zone]
+
+
+@dataclass
+class ZoneMap(ZoneResult):
+    """A :class:`ZoneResult` on a grid: ``t1`` (n1,), ``t2`` (n2,) [N m]; :meth:`grid`
+    reshapes a per-cell array to (n1, n2) (T1 along the first axis)."""
+
+    t1: np.ndarray = None
+    t2: np.ndarray = None
+
+    def grid(self, values=None) -> np.ndarray:
+        values = self.zone if values is None else values
+        return np.asarray(values).reshape(self.t1.size, self.t2.size)
+
+
+def _settings(craft, omega0, t_end, extra) -> dict:
+    return {"inertia": [float(craft.A), float(craft.B), float(craft.C)],
+            "omega0": [float(x) for x in np.asarray(omega0)], "t_end": float(t_end), **extra}
+
+
+def classify_points(craft: Spacecraft, omega0, torques, *, t_end: float = 200.0,
+                    out_dir=None, resume: bool = True, progress: bool = False, dtype=None,
+                    tol=None, settings: dict | None = None) -> ZoneResult:
+    """Zones of a list of torques [N m] (shape (N, 2) or (N, 3); T3 = 0 if absent) from
+    ``omega0`` [rad/s] over 0 <= t <= ``t_end`` [s], in input order (001 sec. 3)."""
+    T = np.atleast_2d(np.asarray(torques, dtype=np.float64))
+    if T.ndim != 2 or T.shape[1] not in (2, 3) or T.shape[0] == 0:
+        raise ValueError(f"torques must have shape (N, 2) or (N, 3), N >= 1; got {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise ValueError("torques must be finite")
+    if T.shape[1] == 2:
+        T = np.concatenate([T, np.zeros((T.shape[0], 1))], axis=1)
+    if not (math.isfinite(t_end) and t_end > 0):
+        raise ValueError(f"t_end must be positive [s], got {t_end}")
+    r = _engine(craft, omega0, T, t_end=t_end, out_dir=out_dir, resume=resume,
+                progress=progress, dtype=dtype, tol=tol, settings=settings)
+    st = _settings(craft, omega0, t_end, settings or {})
+    return ZoneResult(torques=T, zone=split_zones(r["motion"], T, omega0), motion=r["motion"],
+                      t_sep=r["t_sep"], n_steps=r["n_steps"], ok=r["ok"],
+                      mu=torque_to_mu(craft, omega0, T), T_star=t_star(craft, omega0),
+                      Omega0=spin_rate(craft, omega0), t_end=float(t_end),
+                      compile_s=r["compile_s"], elapsed_s=r["elapsed_s"], settings=st)
+
+
+def zone_map(craft: Spacecraft, omega0, *, t1_range=(1.0, 40.0), t2_range=(-40.0, 40.0),
+             grid=(128, 128), t_end: float = 200.0, out_dir=None, resume: bool = True,
+             progress: bool = False, dtype=None, tol=None) -> ZoneMap:
+    """The zone map of 001 Fig. 2 on a (T1, T2) grid [N m] (``grid`` = n or (n1, n2)),
+    T1 > 0 as in the paper (001 sec. 3.1), T3 = 0, horizon ``t_end`` [s]."""
+    n1, n2 = (grid, grid) if np.ndim(grid) == 0 else grid
+    if not float(t1_range[0]) > 0:
+        raise ValueError(f"t1_range must be positive (001 sec. 3.1: T1 > 0), got {t1_range}")
+    g = torque_grid(t1_range, t2_range, n1, n2)
+    extra = {"grid": [int(n1), int(n2)], "t1_range": [float(x) for x in t1_range],
+             "t2_range": [float(x) for x in t2_range]}
+    r = classify_points(craft, omega0, g.torques, t_end=t_end, out_dir=out_dir,
+                        resume=resume, progress=progress, dtype=dtype, tol=tol, settings=extra)
+    return ZoneMap(**{k: getattr(r, k) for k in ZoneResult.__dataclass_fields__},
+                   t1=g.t1, t2=g.t2)
