@@ -1,0 +1,179 @@
+"""Sensitivity analysis: Jacobians of the recovery metrics with respect to the inertias,
+the spin rate and the torque, as a table of normalised elasticities (issue 4, item 5).
+
+Parameters (theta): the principal inertias A, B, C [kg m^2], the pure flat-spin rate
+Omega0 [rad/s] (omega0 = (0, 0, Omega0)), the torque components T1, T2, T3 [N m] and the
+polar torque angles of :func:`flatspin_jax.torque.polar_torque`: magnitude |T| [N m],
+alpha and elevation [deg].
+
+Metrics (y):
+
+* ``T1_star`` [N m] - critical torque on the x axis (000 eqs. 25-27, analytic; it does not
+  depend on the torque, whose derivatives are 0);
+* ``t_sep`` [s] - separatrix crossing (events.py);
+* ``dE_max_final`` [N m] - dE_max(inf) (events.py estimator);
+* ``fast_margin`` [rad/s^2] - least w1' between the first peak of w1' after the first w1
+  minimum and t_sep; > 0 means a fast recovery (design.recovery_margins);
+* ``w1_first_min`` [rad/s] - w1 at its first minimum; >= 0 is 001 sec. 3.3's sufficient
+  recovery condition (design.recovery_margins).
+
+Elasticities:
+
+* inertias, Omega0, |T|: e = (dy/dx) x / y = d ln y / d ln x (a 1 % change of x changes
+  y by e %);
+* torque components T_i: e = (dy/dT_i) |T| / y, the relative change of y per unit
+  relative change of |T| applied to that component alone (finite at T_i = 0, e.g. T3);
+* angles alpha, elevation: e = (dy/d angle [deg]) / y, the relative change of y per
+  degree.
+
+An elasticity is NaN where y is 0 or NaN (a margin at its boundary is not a relative
+quantity: read its derivative). Derivatives are forward mode (``jax.jacfwd`` with
+``diffrax.ForwardMode()``): one solve with 7 tangents.
+"""
+
+from __future__ import annotations
+
+import math
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .analytic.minor_axis import critical_torque
+from .body import Spacecraft
+from .design import recovery_margins
+from .simulate import SolverOptions
+
+__all__ = ["METRICS", "PARAMETERS", "sensitivity_table", "format_sensitivity_table",
+           "critical_torque_of"]
+
+METRICS = ("T1_star", "t_sep", "dE_max_final", "fast_margin", "w1_first_min")
+PARAMETERS = ("A", "B", "C", "Omega0", "T1", "T2", "T3", "magnitude", "alpha", "elevation")
+_UNITS = {"T1_star": "N m", "t_sep": "s", "dE_max_final": "N m", "fast_margin": "rad/s^2",
+          "w1_first_min": "rad/s", "A": "kg m^2", "B": "kg m^2", "C": "kg m^2",
+          "Omega0": "rad/s", "T1": "N m", "T2": "N m", "T3": "N m", "magnitude": "N m",
+          "alpha": "deg", "elevation": "deg"}
+_FORWARD = SolverOptions(adjoint=diffrax.ForwardMode())
+
+
+def critical_torque_of(theta):
+    """T1* [N m] as a function of theta = (A, B, C, Omega0) (000 eqs. 25-27)."""
+    craft = Spacecraft(theta[0], theta[1], theta[2])
+    w0 = jnp.stack([jnp.zeros_like(theta[3]), jnp.zeros_like(theta[3]), theta[3]])
+    return critical_torque(craft, w0)[0]
+
+
+def _metrics_of(theta, t_end):
+    """(t_sep, dE_max_final, fast_margin, w1_first_min) for theta = (A, B, C, Omega0,
+    T1, T2, T3)."""
+    craft = Spacecraft(theta[0], theta[1], theta[2])
+    w0 = jnp.stack([jnp.zeros_like(theta[3]), jnp.zeros_like(theta[3]), theta[3]])
+    r = recovery_margins(craft, w0, theta[4:7], t_end=t_end, options=_FORWARD)
+    return jnp.stack([r.metrics.t_sep, r.metrics.dE_max_final, r.fast_margin,
+                      r.w1_first_min])
+
+
+@jax.jit
+def _jacobians(theta, t_end):
+    ts_val = critical_torque_of(theta[:4])
+    ts_jac = jax.jacfwd(critical_torque_of)(theta[:4])
+    y = _metrics_of(theta, t_end)
+    jac = jax.jacfwd(_metrics_of)(theta, t_end)
+    return ts_val, ts_jac, y, jac
+
+
+def _float(x) -> float:
+    return float(np.asarray(x))
+
+
+def sensitivity_table(craft: Spacecraft, Omega0, torque, *, t_end: float = 200.0) -> dict:
+    """Derivatives and elasticities of the metrics w.r.t. the parameters (module docstring)
+    for a pure flat spin Omega0 [rad/s] about +z under ``torque`` [N m] (2 or 3
+    components).
+
+    Returns ``{metric: {parameter: {"derivative": float, "elasticity": float}}}`` plus
+    ``"_values"`` (metric and parameter values) and ``"_units"``; plain Python floats
+    (NaN where undefined: ``json.dumps`` writes it as NaN).
+    """
+    T = np.asarray(torque, dtype=np.float64).ravel()
+    if T.shape == (2,):
+        T = np.concatenate([T, [0.0]])
+    if T.shape != (3,) or not np.all(np.isfinite(T)):
+        raise ValueError(f"torque needs 2 or 3 finite components [N m], got {torque!r}")
+    if not (math.isfinite(float(Omega0)) and float(Omega0) > 0):
+        raise ValueError(f"Omega0 must be a positive spin rate [rad/s], got {Omega0!r}")
+    theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0), *T])
+    ts_val, ts_jac, y, jac = _jacobians(jnp.asarray(theta), jnp.asarray(float(t_end)))
+    ts_jac, y, jac = np.asarray(ts_jac), np.asarray(y), np.asarray(jac)
+
+    mag = float(np.linalg.norm(T))
+    alpha = math.atan2(T[1], T[0])
+    elev = math.atan2(T[2], math.hypot(T[0], T[1]))
+    # d T / d(|T|, alpha [rad], elevation [rad]) of polar_torque
+    ca, sa, ce, se = math.cos(alpha), math.sin(alpha), math.cos(elev), math.sin(elev)
+    dT_dpolar = np.array([[ce * ca, -mag * ce * sa, -mag * se * ca],
+                          [ce * sa, mag * ce * ca, -mag * se * sa],
+                          [se, 0.0, mag * ce]])
+    deg = math.pi / 180.0
+
+    values = {"T1_star": _float(ts_val), "t_sep": y[0], "dE_max_final": y[1],
+              "fast_margin": y[2], "w1_first_min": y[3]}
+    params = {"A": theta[0], "B": theta[1], "C": theta[2], "Omega0": theta[3],
+              "T1": T[0], "T2": T[1], "T3": T[2], "magnitude": mag,
+              "alpha": math.degrees(alpha), "elevation": math.degrees(elev)}
+
+    def row(grad7):
+        """grad7 = dy/d(A, B, C, Omega0, T1, T2, T3) -> derivative per parameter."""
+        polar = grad7[4:7] @ dT_dpolar
+        d = dict(zip(PARAMETERS[:7], grad7, strict=True))
+        d["magnitude"] = polar[0]
+        d["alpha"] = polar[1] * deg  # per degree
+        d["elevation"] = polar[2] * deg
+        return d
+
+    table: dict = {}
+    for j, name in enumerate(METRICS):
+        grad7 = np.concatenate([ts_jac, np.zeros(3)]) if name == "T1_star" else jac[j - 1]
+        yv = float(values[name])
+        out = {}
+        for p, dv in row(grad7).items():
+            dv = float(dv)
+            if p in ("alpha", "elevation"):
+                scale = 1.0
+            elif p in ("T1", "T2", "T3"):
+                scale = mag
+            else:
+                scale = float(params[p])
+            ok = math.isfinite(yv) and yv != 0.0 and math.isfinite(dv)
+            out[p] = {"derivative": dv, "elasticity": dv * scale / yv if ok else math.nan}
+        table[name] = out
+    table["_values"] = {**{k: float(v) for k, v in values.items()},
+                        **{k: float(v) for k, v in params.items()}}
+    table["_units"] = dict(_UNITS)
+    return table
+
+
+def format_sensitivity_table(table: dict) -> str:
+    """A readable text table: one block per metric, parameters sorted by |elasticity|
+    (NaN last)."""
+    vals, units = table.get("_values", {}), table.get("_units", _UNITS)
+    lines = ["Elasticities: d ln y / d ln x for A, B, C, Omega0, |T|; (dy/dT_i) |T| / y for "
+             "T1, T2, T3; (dy/d deg) / y for alpha, elevation."]
+    for name in METRICS:
+        if name not in table:
+            continue
+        rows = table[name]
+        lines.append("")
+        lines.append(f"{name} = {vals.get(name, math.nan):.6g} {units.get(name, '')}")
+        lines.append(f"  {'parameter':<10} {'value':>12} {'derivative':>14} {'elasticity':>11}")
+
+        def key(item):
+            e = item[1]["elasticity"]
+            return (not math.isfinite(e), -abs(e) if math.isfinite(e) else 0.0)
+
+        for p, d in sorted(rows.items(), key=key):
+            u = units.get(p, "")
+            lines.append(f"  {p:<10} {vals.get(p, math.nan):>12.6g} {d['derivative']:>14.6g} "
+                         f"{d['elasticity']:>11.4g}   [{units.get(name, '')}/{u}]")
+    return "\n".join(lines)
