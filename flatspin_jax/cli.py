@@ -73,6 +73,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="horizon [s] (default 200)")
     p.add_argument("--plot", metavar="FILE", help="write w1,w2,w3 and dE_max vs time (PNG)")
 
+    p = sub.add_parser("optimize", help="torque direction search (residual or min-torque)")
+    p.add_argument("--magnitude", type=_finite_float, default=16.0, metavar="M",
+                   help="|T| [N m] for --objective residual (default 16)")
+    p.add_argument("--objective", choices=["residual", "min-torque"], default="residual",
+                   help="residual: least dE_max(inf) at |T| = M with a fast recovery; "
+                        "min-torque: smallest |T| with a fast recovery (default residual)")
+    _add_body_args(p)
+    p.add_argument("--plot", metavar="FILE", help="draw the recovery at the optimum (PNG)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    p = sub.add_parser("sensitivity", help="normalized elasticities of T1*, t_sep, dE_max(inf)")
+    p.add_argument("--torque", nargs="+", type=_finite_float, default=[10.0, -10.0, 0.0],
+                   metavar="T", help="T1 T2 [T3] [N m] (default 10 -10 0)")
+    _add_body_args(p)
+
     p = sub.add_parser("demo", help="the papers' example: T1*, 001 Table 1 recoveries, figures")
     _add_body_args(p)
     p.add_argument("--out", default="flatspin_demo", metavar="DIR",
@@ -332,6 +347,74 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+# -- optimize / sensitivity ------------------------------------------------------------
+
+
+def cmd_optimize(args) -> int:
+    from .design import min_torque_search, residual_search
+
+    craft, omega0, label = _craft_and_state(args)
+    verbose = not (args.quiet or args.json)
+    t0 = time.perf_counter()
+    if args.objective == "residual":
+        if not args.magnitude > 0:
+            raise CLIError(f"--magnitude must be positive [N m], got {args.magnitude:g}")
+        r = residual_search(craft, omega0, float(args.magnitude), progress=verbose)
+        payload = {"objective": "residual", "magnitude": float(args.magnitude),
+                   "alpha_deg": r.alpha_deg, "torque": list(r.torque),
+                   "dE_max_final": _num(r.dE_max_final), "t_sep": _num(r.t_sep),
+                   "motion": r.motion, "converged": r.converged, "steps": r.steps,
+                   "fast_intervals_neg_alpha_deg": r.fast_intervals_deg}
+        lines = [f"Least residual dE_max(inf) at |T| = {args.magnitude:g} N m ({label})",
+                 f"  direction alpha    {r.alpha_deg:.3f} deg (toward -y)",
+                 "  torque             ({:.4f}, {:.4f}, {:.4f}) N m".format(*r.torque),
+                 f"  dE_max(inf)        {r.dE_max_final:.4f} N m",
+                 f"  t_sep              {r.t_sep:.3f} s   ({r.motion})",
+                 f"  converged          {r.converged} after {r.steps} steps"]
+    else:
+        r = min_torque_search(craft, omega0, progress=verbose)
+        payload = {"objective": "min-torque", "magnitude": r.magnitude,
+                   "alpha_deg": r.alpha_deg, "torque": list(r.torque), "t_sep": _num(r.t_sep),
+                   "motion": r.motion, "dE_max_final": _num(r.dE_max_final),
+                   "converged": r.converged, "bracket": list(r.bracket)}
+        lines = [f"Smallest torque with a fast recovery ({label})",
+                 f"  |T|                {r.magnitude:.4f} N m",
+                 f"  direction alpha    {r.alpha_deg:.3f} deg",
+                 "  torque             ({:.4f}, {:.4f}, {:.4f}) N m".format(*r.torque),
+                 f"  t_sep              {r.t_sep:.3f} s   ({r.motion})",
+                 f"  dE_max(inf)        {r.dE_max_final:.4f} N m"]
+    payload["elapsed_s"] = round(time.perf_counter() - t0, 2)
+    lines.append(f"  elapsed            {payload['elapsed_s']:.1f} s (compile included)")
+    if args.plot:
+        import jax.numpy as jnp
+
+        p, _, traj = simulate_report(craft, omega0, jnp.asarray(payload["torque"]),
+                                     DEFAULT_T_END)
+        _plot(traj, craft, p, args.plot, "Optimum ({}): T = ({:.3f}, {:.3f}, {:.3f}) N m".format(
+            args.objective, *payload["torque"]))
+        payload["plot"] = args.plot
+        lines.append(f"  figure             {args.plot}")
+    _emit(args, payload, lines)
+    return 0
+
+
+def cmd_sensitivity(args) -> int:
+    import jax.numpy as jnp
+
+    from .sensitivity import format_sensitivity_table, sensitivity_table
+
+    torque = _torque_arg(args.torque)
+    craft, omega0, label = _craft_and_state(args)
+    if args.omega0 is not None and not (float(omega0[0]) == 0 and float(omega0[1]) == 0):
+        raise CLIError("sensitivity needs a pure flat spin (use --spin-rpm)")
+    Omega0 = float(jnp.abs(omega0[2]))
+    table = sensitivity_table(craft, Omega0, torque)
+    _emit(args, {"torque": [float(t) for t in torque], "table": table},
+          [f"Sensitivities at T = ({float(torque[0]):g}, {float(torque[1]):g}, "
+           f"{float(torque[2]):g}) N m ({label})", format_sensitivity_table(table)])
+    return 0
+
+
 # -- demo --------------------------------------------------------------------------------
 
 
@@ -496,10 +579,12 @@ def main(argv=None) -> int:
             print(__version__)
             return 0
         if args.command is None:
-            raise CLIError("choose a subcommand: critical, simulate, demo or zones "
+            raise CLIError("choose a subcommand: critical, simulate, zones, optimize, "
+                           "sensitivity or demo "
                            "(see flatspin -h)")
         _setup_jax()
         return {"critical": cmd_critical, "simulate": cmd_simulate, "demo": cmd_demo,
+                "optimize": cmd_optimize, "sensitivity": cmd_sensitivity,
                 "zones": cmd_zones}[
             args.command](args)
     except CLIError as err:

@@ -115,3 +115,38 @@ def test_bad_input_in_a_real_process_has_no_traceback():
     assert proc.returncode == 2
     assert proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["optimize", "--magnitude", "-1"], "--magnitude"),
+        (["optimize", "--objective", "fastest"], "fastest"),
+        (["optimize", "--magnitude", "nan"], "nan"),
+        (["sensitivity", "--torque", "1", "2", "3", "4"], "got 4"),
+        (["sensitivity", "--omega0", "0.1", "0", "0.5"], "pure flat spin"),
+    ],
+)
+def test_bad_input_optimize_sensitivity(capsys, argv, needle):
+    rc, out, err = run(capsys, *argv)
+    assert rc == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and needle in err
+
+
+@pytest.mark.slow
+def test_optimize_residual_json(capsys):
+    rc, out, _ = run(capsys, "optimize", "--magnitude", "16", "--json", "--quiet")
+    p = json.loads(out)
+    assert rc == 0 and {"alpha_deg", "torque", "dE_max_final", "t_sep", "motion"} <= set(p)
+    assert -51.0 <= p["alpha_deg"] <= -50.5 and p["motion"] == "fast_recovery"
+    assert p["dE_max_final"] == pytest.approx(1.1251, rel=1e-3)
+
+
+def test_sensitivity_json(capsys):
+    rc, out, _ = run(capsys, "sensitivity", "--json")
+    p = json.loads(out)
+    assert rc == 0
+    # T1* ~ Omega0^2 and is homogeneous of degree 1 in (A, B, C) (000 eqs. 21, 26).
+    t1 = p["table"]["T1_star"]
+    assert t1["Omega0"]["elasticity"] == pytest.approx(2.0, abs=1e-8)
+    assert sum(t1[k]["elasticity"] for k in "ABC") == pytest.approx(1.0, abs=1e-8)
