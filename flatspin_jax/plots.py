@@ -226,3 +226,198 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
     if path is not None:
         fig.savefig(path, dpi=130)
     return fig
+
+
+# -- studies (flatspin_jax.studies) -------------------------------------------------------
+
+
+def _motion_scatter(ax, x, y, motion_names, *, size=22, zorder=3, labelled=None):
+    """Points coloured by motion class; one legend entry per class (``labelled`` tracks them)."""
+    labelled = set() if labelled is None else labelled
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    for name, colour in MOTION_COLORS.items():
+        sel = np.array([m == name for m in motion_names])
+        if not np.any(sel & np.isfinite(y)):
+            continue
+        label = name.replace("_", " ") if name not in labelled else None
+        labelled.add(name)
+        ax.scatter(x[sel], y[sel], s=size, color=colour, edgecolor="k", linewidth=0.4,
+                   zorder=zorder, label=label)
+    return labelled
+
+
+def plot_polar_sweep(result: dict, *, path=None):
+    """001 Figs. 9-10: numerical dE_max(inf) (points coloured by motion class) and the
+    Fresnel asymptote eq. 48 (dashed) on each torque line of :func:`studies.polar_sweep`."""
+    plt = _agg()
+    curves = result["curves"]
+    n = len(curves)
+    ncol = 2
+    nrow = math.ceil(n / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(11, 4.2 * nrow), squeeze=False)
+    paper = result.get("paper_mean_abs_diff", {})
+    fig_names = {"|T|=30": "001 Fig. 10a", "|T|=16": "001 Fig. 10b", "T1=20": "001 Fig. 9a",
+                 "T1=30": "001 Fig. 9b"}
+    for ax, c in zip(axes.ravel(), curves, strict=False):
+        x = np.asarray(c["x"], float)
+        num = np.asarray(c["dE_num"], float)
+        fres = np.asarray(c["dE_fresnel"], float)
+        names = c["motion_name"]
+        ax.plot(x, num, color="0.55", lw=1.0, zorder=2)
+        labelled = _motion_scatter(ax, x, num, names)
+        ax.plot(x, fres, "--", color="#d62728", lw=1.6, label="Fresnel eq. (48)", zorder=2)
+        bad = ~np.asarray(c["eq48_applies"], bool)
+        if np.any(bad & np.isfinite(fres)):
+            ax.scatter(x[bad], fres[bad], marker="x", color="#d62728", s=28, zorder=4,
+                       label="eq. (48) not applicable (slow / no recovery)")
+        nor = np.array([m == "no_recovery" for m in names])
+        if np.any(nor):
+            ax.scatter(x[nor], np.zeros(int(nor.sum())), marker="v", s=30,
+                       color=MOTION_COLORS["no_recovery"], edgecolor="k", linewidth=0.4,
+                       zorder=4, label="no recovery (no dE_max(inf); drawn at 0)"
+                       if "no_recovery" not in labelled else None)
+        if c["kind"] == "polar":
+            ax.set_xlabel(r"torque angle $\alpha$ [deg]")
+            head = f"|T| = {c['fixed']:g} N m"
+        else:
+            ax.set_xlabel(r"$T_2$ [N m]")
+            head = f"$T_1$ = {c['fixed']:g} N m"
+        ax.set_ylabel(r"$\Delta E_{max}(\infty)$ [N m]")
+        p = paper.get(c["label"])
+        ptxt = f" (paper {p:g})" if p is not None else ""
+        ax.set_title(f"{fig_names.get(c['label'], '')}: {head}\n"
+                     f"mean |num - eq.48| = {c['mean_abs_diff_all']:.2f} N m{ptxt}; "
+                     f"fast only {c['mean_abs_diff_fast']:.2f}", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7.5, loc="best")
+    for ax in axes.ravel()[n:]:
+        ax.set_visible(False)
+    rpm = result.get("spin_rpm", 5.0)
+    A, B, C = result["inertia"]
+    fig.suptitle(f"dE_max(inf): numerical (t_end = {result['t_end']:g} s) vs Fresnel asymptote; "
+                 f"A, B, C = {A:g}, {B:g}, {C:g} kg m$^2$, flat spin {rpm:g} rpm", fontsize=11)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig
+
+
+def plot_phase_sweep(result: dict, *, path=None):
+    """Critical torque T1* against nutation phase (000 Table 1 cases marked), and t_sep,
+    dE_max(inf) under the fixed equatorial torque, from :func:`studies.phase_sweep`."""
+    plt = _agg()
+    from .classify import MOTION_NAMES
+
+    fig, axes = plt.subplots(3, 1, figsize=(8.5, 10.5), sharex=True)
+    ph = np.asarray(result["phase_deg"], float)
+    styles = ["-", "--", ":", "-."]
+    case_of = {0.0: "A", 90.0: "C", 180.0: "B", 270.0: "D"}
+    labelled = set()
+    for k, nu in enumerate(result["nu"]):
+        ls = styles[k % len(styles)]
+        lab = rf"$\nu_{{MAX}}$ = {nu['nu_deg']:g} deg"
+        axes[0].plot(ph, nu["T1_star"], ls, color="k", lw=1.4, label=f"T1* analytic, {lab}")
+        for p, v in nu["table1"].items():
+            pf = float(p)
+            axes[0].plot(pf, v["paper"], "o", mfc="none", mec="#d62728", ms=9,
+                         label="000 Table 1" if k == 0 and pf == 0.0 else None)
+            axes[0].annotate(f"{case_of.get(pf, '')}{k + 1}", (pf, v["paper"]),
+                             textcoords="offset points", xytext=(6, 4), fontsize=8)
+        for c in nu["checks"]:
+            if c["factor"] > 1:
+                axes[0].plot(c["phase_deg"], c["T1"], "^" if c["recovered"] else "x",
+                             color="#2ca02c", ms=6,
+                             label="sim 1.01 T1*: recovered" if k == 0 and c["phase_deg"] == 0
+                             else None)
+            else:
+                axes[0].plot(c["phase_deg"], c["T1"], "v" if not c["recovered"] else "x",
+                             color="#9467bd", ms=6,
+                             label="sim 0.99 T1*: no recovery" if k == 0 and c["phase_deg"] == 0
+                             else None)
+        names = [MOTION_NAMES[int(m)] for m in nu["fixed_motion"]]
+        axes[1].plot(ph, nu["fixed_t_sep"], ls, color="0.5", lw=1)
+        labelled = _motion_scatter(axes[1], ph, nu["fixed_t_sep"], names, size=14,
+                                   labelled=labelled)
+        axes[2].plot(ph, nu["fixed_dE_final"], ls, color="0.5", lw=1, label=lab)
+        _motion_scatter(axes[2], ph, nu["fixed_dE_final"], names, size=14, labelled=labelled)
+    T = result["torque"]
+    axes[0].set_ylabel(r"critical torque $T_1^*$ [N m]")
+    axes[0].set_title(f"H0 = C x {result['spin_rpm']:g} rpm = {result['H0']:.2f} N m s; "
+                      "T1* symmetric in phase p <-> 360 - p", fontsize=10)
+    axes[1].set_ylabel(r"$t_{sep}$ [s]")
+    axes[1].set_title(f"fixed torque T = ({T[0]:g}, {T[1]:g}, {T[2]:g}) N m "
+                      "(solid: 20 deg, dashed: 60 deg)", fontsize=10)
+    axes[2].set_ylabel(r"$\Delta E_{max}(\infty)$ [N m]")
+    axes[2].set_xlabel("nutation phase [deg] (A = 0, C = 90, B = 180, D = 270)")
+    axes[2].set_xticks(np.arange(0, 361, 45))
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7.5, loc="best")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig
+
+
+def plot_inertia_triangle(result: dict, *, path=None, levels=(0.25, 0.5, 0.75, 1.0, 2.0)):
+    """000 Fig. A.1: I_nor = I_ref/C and T1*/(C Omega0^2) over the inertia triangle
+    x = A/C, y = B/C, with curves of constant I_nor (eq. A.1), the loci I_ref = A and
+    I_ref = B, the triangle border and the paper craft, from :func:`studies.inertia_triangle`."""
+    plt = _agg()
+    from matplotlib.colors import LogNorm
+
+    from .studies import inor_level_curve
+
+    x, y = np.asarray(result["x"]), np.asarray(result["y"])
+    X, Y = np.meshgrid(x, y)
+    inor = np.asarray(result["I_nor"], float)
+    tn = np.asarray(result["T1_star_norm"], float)
+    xl = np.linspace(1e-4, 1 - 1e-4, 800)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.6))
+    panels = [(inor, r"$I_{nor} = I_{ref}/C$", "viridis", (0.02, 20.0)),
+              (tn, r"$T_1^*/(C\,\Omega_0^2)$ (flat spin)", "magma", (1e-3, 10.0))]
+    for ax, (Z, title, cmap, (lo, hi)) in zip(axes, panels, strict=True):
+        Zc = np.clip(Z, lo, hi)
+        lev = np.geomspace(lo, hi, 25)
+        cs = ax.contourf(X, Y, Zc, levels=lev, norm=LogNorm(lo, hi), cmap=cmap, extend="both")
+        cb = fig.colorbar(cs, ax=ax)
+        ticks = [t for t in (1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 3.0, 10.0) if lo <= t <= hi]
+        cb.set_ticks(ticks)
+        cb.set_ticklabels([f"{t:g}" for t in ticks])
+        cb.set_label(title + " [-] (log scale)")
+        for L in levels:
+            yy = inor_level_curve(L, xl)
+            ax.plot(xl, yy, color="w", lw=1.1, ls="--")
+            j = np.where(np.isfinite(yy))[0]
+            if j.size:
+                m = j[len(j) // 2]
+                ax.annotate(f"{L:g}", (xl[m], yy[m]), color="w", fontsize=8,
+                            xytext=(2, 2), textcoords="offset points")
+        # loci I_ref = A (I_nor = x) and I_ref = B (I_nor = y)
+        ax.contour(X, Y, inor - X, levels=[0.0], colors="#00e5ff", linewidths=1.6)
+        ax.contour(X, Y, inor - Y, levels=[0.0], colors="#ff4fd8", linewidths=1.6)
+        ax.plot([], [], color="0.6", ls="--", label="constant $I_{nor}$ (eq. A.1), labelled")
+        ax.plot([], [], color="#00e5ff", label=r"$I_{nor} = A/C$ ($I_{ref} = A$)")
+        ax.plot([], [], color="#ff4fd8", label=r"$I_{nor} = B/C$ ($I_{ref} = B$)")
+        ax.plot([0, 0.5, 1, 0], [1, 0.5, 1, 1], color="k", lw=2, label="feasible triangle")
+        p = result["paper"]
+        ax.plot(p["x"], p["y"], "*", color="#d62728", ms=14, mec="k",
+                label=f"paper craft (200, 300, 400): $I_{{nor}}$ = {p['I_nor']:.4f}, "
+                      f"$T_1^*$ = {p['T1_star']:.4f} N m")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0.5, 1.0)
+        ax.set_xlabel("x = A/C")
+        ax.set_ylabel("y = B/C")
+        ax.set_title(title, fontsize=11)
+        ax.legend(fontsize=7, loc="lower left", framealpha=0.9)
+    fig.suptitle(f"Inertia triangle (000 Fig. A.1); T1* normalized by C Omega0^2, "
+                 f"any C, Omega0 (here {result['spin_rpm']:g} rpm)", fontsize=11)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig
+
+__all__ += ["plot_polar_sweep", "plot_phase_sweep", "plot_inertia_triangle"]

@@ -1,0 +1,323 @@
+"""Parameter studies behind the papers' figures and tables (issue 3 item 4).
+
+* :func:`polar_sweep` - numerical dE_max(inf) against the Fresnel asymptote (001 eq. 48)
+  along the torque lines of 001 Figs. 9-10 (|T| fixed, alpha varying; T1 fixed, T2
+  varying), with the motion class of every point (001 Table 2);
+* :func:`phase_sweep` - the flat-spin critical torque T1* (000 eqs. 25-27) of a nutated
+  initial state over every nutation phase, generalizing 000 Table 1's cases A-D (phases
+  0/180/90/270 deg), with a simulation check of the threshold and, under one fixed
+  equatorial torque, t_sep and dE_max(inf) against phase;
+* :func:`inertia_triangle` - the normalized reference inertia I_nor = I_ref/C and the
+  normalized flat-spin critical torque T1*/(C Omega0^2) over the feasible inertia triangle
+  x = A/C, y = B/C (000 Appendix A, Fig. A.1).
+
+Each returns a dict of numpy arrays and floats; :func:`to_jsonable` makes it
+JSON-serializable (NaN -> None). The library never flips ``jax_enable_x64``: callers (the
+``experiments/`` scripts, the tests) enable float64 themselves.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .analytic.equatorial import delta_E_max_asymptotic
+from .analytic.minor_axis import I_nor, critical_torque, inor_curve
+from .body import Spacecraft
+from .classify import FAST_RECOVERY, MOTION_NAMES, SLOW_RECOVERY, motion_code
+from .events import recovery_metrics
+from .states import nutated_state, rpm_to_rad_s
+from .torque import polar_torque
+
+__all__ = [
+    "to_jsonable",
+    "batch_metrics",
+    "polar_sweep",
+    "phase_sweep",
+    "inertia_triangle",
+    "PAPER_MEAN_ABS_DIFF",
+    "TABLE1_T1_STAR",
+]
+
+#: 001 sec. 5.5: average absolute differences [N m] between numerical and eq. 48.
+PAPER_MEAN_ABS_DIFF = {"|T|=30": 1.5, "|T|=16": 16.4, "T1=20": 7.0, "T1=30": 5.5}
+
+#: 000 Table 1 T1* [N m] by nu_MAX [deg] and phase [deg] (A 0, C 90, B 180, D 270).
+#: 2C/2D are printed 3.701; the critical-torque solution gives 3.692 (ERRATA.md).
+TABLE1_T1_STAR = {
+    20.0: {0.0: 18.98, 90.0: 14.12, 180.0: 11.47, 270.0: 14.12},
+    60.0: {0.0: 15.83, 90.0: 3.692, 180.0: 2.245, 270.0: 3.692},
+}
+
+
+def to_jsonable(obj):
+    """numpy / jax arrays and scalars -> lists and floats, NaN/inf -> None (recursively)."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, (jax.Array, np.ndarray)):
+        return to_jsonable(np.asarray(obj).tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj
+
+
+def _f64(x):
+    return jnp.asarray(x, dtype=jnp.result_type(float))
+
+
+@jax.jit
+def _batch_run(craft, omega0s, torques, t_end):
+    def one(w0, T):
+        m = recovery_metrics(craft, w0, T, t_end=t_end)
+        return (m.t_sep, m.dE_max_final, m.dE_max_final_spread, motion_code(m), m.recovered,
+                m.ok, m.n_steps)
+
+    return jax.vmap(one)(omega0s, torques)
+
+
+def batch_metrics(craft: Spacecraft, omega0s, torques, *, t_end: float = 200.0) -> dict:
+    """Vmapped :func:`recovery_metrics` + :func:`motion_code` over rows of ``omega0s``
+    [rad/s] (shape (n, 3), or (3,) for one shared state) and ``torques`` [N m] (n, 3).
+
+    Returns numpy arrays: t_sep [s], dE_max_final (= dE_max(inf)) [N m], its spread,
+    motion (int code), recovered, ok, n_steps.
+    """
+    torques = _f64(torques)
+    omega0s = _f64(omega0s)
+    if omega0s.ndim == 1:
+        omega0s = jnp.broadcast_to(omega0s, torques.shape)
+
+    out = _batch_run(craft, omega0s, torques, _f64(t_end))
+    keys = ("t_sep", "dE_max_final", "dE_max_final_spread", "motion", "recovered", "ok",
+            "n_steps")
+    return {k: np.asarray(v) for k, v in zip(keys, out, strict=True)}
+
+
+def _curve(craft, omega0, Omega0, torques, x, *, label, kind, fixed, t_end, spread_tol):
+    res = batch_metrics(craft, omega0, torques, t_end=t_end)
+    fres = np.asarray(jax.vmap(lambda T: delta_E_max_asymptotic(craft, Omega0, T))(
+        _f64(torques)))
+    num = res["dE_max_final"]
+    motion = res["motion"]
+    fast = motion == FAST_RECOVERY
+    # eq. 48 assumes w1 ~ m1 t from t = 0: a fast recovery (001 sec. 5.4). A numerical value
+    # whose tail spread is not small against itself is not yet asymptotic.
+    converged = np.isfinite(num) & (res["dE_max_final_spread"] <= spread_tol * np.abs(num)
+                                    + 1e-3)
+    both = np.isfinite(num) & np.isfinite(fres)
+    diff = np.abs(num - fres)
+
+    def mad(mask):
+        return float(np.mean(diff[mask])) if np.any(mask) else float("nan")
+
+    return {
+        "label": label,
+        "kind": kind,
+        "fixed": fixed,
+        "x": np.asarray(x, dtype=float),
+        "torque": np.asarray(torques),
+        "dE_num": num,
+        "dE_spread": res["dE_max_final_spread"],
+        "dE_fresnel": fres,
+        "t_sep": res["t_sep"],
+        "motion": motion,
+        "motion_name": [MOTION_NAMES[int(c)] for c in motion],
+        "eq48_applies": fast & both,
+        "converged": converged,
+        "mean_abs_diff_all": mad(both),
+        "mean_abs_diff_fast": mad(both & fast),
+        "n_points": int(len(x)),
+        "n_fast": int(np.sum(fast)),
+        "n_slow": int(np.sum(motion == SLOW_RECOVERY)),
+        "n_no_recovery": int(np.sum(~res["recovered"])),
+    }
+
+
+def polar_sweep(
+    craft: Spacecraft | None = None,
+    *,
+    spin_rpm: float = 5.0,
+    magnitudes=(30.0, 16.0),
+    alphas_deg=None,
+    t1_values=(20.0, 30.0),
+    t2_values=None,
+    t_end: float = 200.0,
+    spread_tol: float = 0.05,
+) -> dict:
+    """dE_max(inf) [N m], numerical (vmapped :func:`recovery_metrics`) against the Fresnel
+    asymptote (001 eq. 48), from a pure flat spin at ``spin_rpm``.
+
+    Curves: for each |T| in ``magnitudes`` over ``alphas_deg`` (default -70..0 deg, 71
+    points; 001 Fig. 10a |T| = 30, 10b |T| = 16 N m) and for each T1 in ``t1_values`` over
+    ``t2_values`` (default -50..0 N m, 51 points; 001 Fig. 9a T1 = 20, 9b T1 = 30 N m).
+    Each curve reports the motion class per point, where eq. 48 applies (fast recovery),
+    and the mean absolute difference over all recovered points (as the paper) and over the
+    fast ones only.
+    """
+    craft = Spacecraft.paper() if craft is None else craft
+    Omega0 = rpm_to_rad_s(spin_rpm)
+    omega0 = jnp.array([0.0, 0.0, Omega0])
+    alphas = np.linspace(-70.0, 0.0, 71) if alphas_deg is None else np.asarray(alphas_deg, float)
+    t2s = np.linspace(-50.0, 0.0, 51) if t2_values is None else np.asarray(t2_values, float)
+    curves = []
+    for mag in magnitudes:
+        T = jax.vmap(lambda a, m=mag: polar_torque(_f64(m), a))(_f64(np.radians(alphas)))
+        curves.append(_curve(craft, omega0, Omega0, T, alphas, label=f"|T|={mag:g}",
+                             kind="polar", fixed=float(mag), t_end=t_end,
+                             spread_tol=spread_tol))
+    for t1 in t1_values:
+        T = np.stack([np.full_like(t2s, t1), t2s, np.zeros_like(t2s)], axis=1)
+        curves.append(_curve(craft, omega0, Omega0, T, t2s, label=f"T1={t1:g}", kind="T2",
+                             fixed=float(t1), t_end=t_end, spread_tol=spread_tol))
+    return {
+        "inertia": np.asarray(craft.inertia),
+        "spin_rpm": float(spin_rpm),
+        "t_end": float(t_end),
+        "curves": curves,
+        "paper_mean_abs_diff": dict(PAPER_MEAN_ABS_DIFF),
+    }
+
+
+def _phase_state(craft, H0, nu, phase):
+    """:func:`nutated_state` with the exact zeros of 000 eqs. 29/32 at multiples of 90 deg
+    (sin pi ~ 1e-16 would move T1* off its w10 = 0 endpoint branch)."""
+    w = nutated_state(craft, H0, nu, phase)
+    w1 = jnp.where(jnp.abs(jnp.sin(phase)) < 1e-12, 0.0, w[0])
+    w2 = jnp.where(jnp.abs(jnp.cos(phase)) < 1e-12, 0.0, w[1])
+    return jnp.stack([w1, w2, w[2]])
+
+
+def phase_sweep(
+    craft: Spacecraft | None = None,
+    *,
+    spin_rpm: float = 5.0,
+    nus_deg=(20.0, 60.0),
+    n_phase: int = 72,
+    check_phases_deg=(0.0, 90.0, 180.0, 270.0),
+    check_factors=(0.99, 1.01),
+    torque=(10.0, -10.0, 0.0),
+    t_end: float = 200.0,
+    check_t_end: float = 300.0,
+) -> dict:
+    """Critical torque T1* [N m] (000 eqs. 25-27, :func:`critical_torque`) against the
+    nutation phase [deg] for H0 = C Omega0 and each nu_MAX in ``nus_deg``.
+
+    Phases 0/90/180/270 deg are 000 Table 1's cases A/C/B/D. ``checks``: simulations with
+    T = (f T1*, 0, 0) for f in ``check_factors`` at ``check_phases_deg`` (recovered should
+    be f > 1). Under the fixed ``torque`` [N m]: t_sep [s], dE_max(inf) [N m] and the
+    motion class per phase.
+    """
+    craft = Spacecraft.paper() if craft is None else craft
+    Omega0 = rpm_to_rad_s(spin_rpm)
+    H0 = craft.C * Omega0
+    phases = np.arange(n_phase) * (360.0 / n_phase)
+    out = {"inertia": np.asarray(craft.inertia), "spin_rpm": float(spin_rpm), "H0": float(H0),
+           "phase_deg": phases, "torque": np.asarray(torque, float), "t_end": float(t_end),
+           "nu": []}
+    crit = jax.jit(jax.vmap(lambda nu, p: critical_torque(craft, _phase_state(craft, H0, nu, p))))
+    states = jax.jit(jax.vmap(lambda nu, p: _phase_state(craft, H0, nu, p)))
+    for nu in nus_deg:
+        nu_r = _f64(np.full(n_phase, math.radians(nu)))
+        ph_r = _f64(np.radians(phases))
+        w0 = states(nu_r, ph_r)
+        T1s, us = crit(nu_r, ph_r)
+        T1s = np.asarray(T1s)
+        # simulation check of the threshold
+        cp = np.asarray(check_phases_deg, float)
+        cn = _f64(np.full(len(cp), math.radians(nu)))
+        cw = states(cn, _f64(np.radians(cp)))
+        cT, _ = crit(cn, _f64(np.radians(cp)))
+        rows_w, rows_T, rows_meta = [], [], []
+        for i, p in enumerate(cp):
+            for f in check_factors:
+                rows_w.append(np.asarray(cw[i]))
+                rows_T.append([f * float(cT[i]), 0.0, 0.0])
+                rows_meta.append((float(p), float(f)))
+        chk = batch_metrics(craft, np.array(rows_w), np.array(rows_T), t_end=check_t_end)
+        checks = [
+            {"phase_deg": p, "factor": f, "T1": rows_T[j][0],
+             "recovered": bool(chk["recovered"][j]), "expected": bool(f > 1.0),
+             "t_sep": float(chk["t_sep"][j])}
+            for j, (p, f) in enumerate(rows_meta)
+        ]
+        # fixed equatorial torque
+        fx = batch_metrics(craft, np.asarray(w0), np.tile(np.asarray(torque, float), (n_phase, 1)),
+                           t_end=t_end)
+        table = {}
+        for p, paper in TABLE1_T1_STAR.get(float(nu), {}).items():
+            j = int(np.argmin(np.abs(phases - p)))
+            if abs(phases[j] - p) < 1e-9:
+                table[f"{p:g}"] = {"T1_star": float(T1s[j]), "paper": paper}
+        out["nu"].append({
+            "nu_deg": float(nu),
+            "omega0": np.asarray(w0),
+            "T1_star": T1s,
+            "u_star_deg": np.degrees(np.asarray(us)),
+            "table1": table,
+            "checks": checks,
+            "checks_pass": all(c["recovered"] == c["expected"] for c in checks),
+            "fixed_t_sep": fx["t_sep"],
+            "fixed_dE_final": fx["dE_max_final"],
+            "fixed_dE_spread": fx["dE_max_final_spread"],
+            "fixed_motion": fx["motion"],
+        })
+    return out
+
+
+def inertia_triangle(
+    *, n: int = 201, spin_rpm: float = 5.0, C: float = 400.0, margin: float = 1e-3
+) -> dict:
+    """I_nor = I_ref/C and T1*/(C Omega0^2) [-] of a pure flat spin over the inertia
+    triangle x = A/C, y = B/C, x < y < 1, x + y >= 1 (000 Fig. A.1).
+
+    An ``n`` x ``n`` grid over x in [0, 1], y in [0.5, 1]; points outside the triangle (or
+    within ``margin`` of its degenerate edges y = x, where I_ref = 0 and T1* -> inf, and
+    y = 1, where I_ref -> inf and T1* -> 0) are NaN. The normalized torque is scale-free
+    (C and Omega0 only set the units). Also returns the paper craft's values.
+    """
+    Omega0 = rpm_to_rad_s(spin_rpm)
+    xs = np.linspace(0.0, 1.0, n)
+    ys = np.linspace(0.5, 1.0, n)
+    X, Y = np.meshgrid(xs, ys)
+    inside = (X < Y - margin) & (Y < 1.0 - margin) & (X + Y >= 1.0) & (X > 0)
+    safe_x = np.where(inside, X, 0.5)
+    safe_y = np.where(inside, Y, 0.75)
+    omega0 = _f64(jnp.array([0.0, 0.0, Omega0]))
+
+    @jax.jit
+    @jax.vmap
+    def point(x, y):
+        craft = Spacecraft(x * C, y * C, _f64(C))
+        T1, _ = critical_torque(craft, omega0)
+        return I_nor(craft), T1 / (C * Omega0**2)
+
+    inor, tn = point(_f64(safe_x.ravel()), _f64(safe_y.ravel()))
+    inor = np.where(inside, np.asarray(inor).reshape(X.shape), np.nan)
+    tn = np.where(inside, np.asarray(tn).reshape(X.shape), np.nan)
+    paper = Spacecraft.paper()
+    T1p, _ = critical_torque(paper, _f64(jnp.array([0.0, 0.0, Omega0])))
+    return {
+        "x": xs, "y": ys, "inside": inside, "I_nor": inor, "T1_star_norm": tn,
+        "spin_rpm": float(spin_rpm), "C": float(C),
+        "paper": {"x": 0.5, "y": 0.75, "I_nor": float(I_nor(paper)),
+                  "T1_star": float(T1p),
+                  "T1_star_norm": float(T1p) / (float(paper.C) * Omega0**2)},
+    }
+
+
+def inor_level_curve(level: float, x) -> np.ndarray:
+    """y(x) on the curve I_nor = ``level`` (000 eq. A.1), NaN outside the triangle."""
+    x = np.asarray(x, float)
+    y = np.asarray(inor_curve(_f64(level), _f64(x)))
+    ok = (y > x) & (y < 1.0) & (x + y >= 1.0)
+    return np.where(ok, y, np.nan)
