@@ -1,8 +1,9 @@
 """The batch engine: chunked, resumable, optionally sharded sweeps of
 :func:`flatspin_jax.taylor.classify_batch` over many constant body-fixed torques.
 
-:func:`run_sweep` classifies the recovery of one craft from one initial state under each
-torque ``torques[i]`` [N m] (for example the cells of a (T1, T2) zone map, 001 Fig. 2)
+:func:`run_sweep` classifies the recovery of a craft from an initial state under each
+torque ``torques[i]`` [N m] (for example the cells of a (T1, T2) zone map, 001 Fig. 2);
+the craft and the state are shared by all cells or given per cell (below)
 and returns a :class:`SweepResult` with, per cell, the motion class, ``t_sep``,
 ``t_first_min_w1``, ``t_second_min_w1`` [s], the Taylor steps and an ``ok`` flag (the
 rules of :mod:`flatspin_jax.taylor` / :mod:`flatspin_jax.classify`).
@@ -26,7 +27,8 @@ their sha256 ``settings_hash``), atomically (temp file + rename), and at the end
 name, ``nan`` where an event did not occur) and ``settings.json``. A rerun with the same
 ``out_dir`` and settings (``resume=True``) loads the chunk files already there and
 computes only the missing ones; an interrupted sweep therefore resumes where it
-stopped. The settings that must match are the craft (A, B, C), ``omega0``, ``t_end``,
+stopped. The settings that must match are the craft (A, B, C, or the sha256 of the
+per-cell inertias), ``omega0`` (or the sha256 of the per-cell states), ``t_end``,
 ``tol``, ``dtype``, the number of chunks, N, the sha256 of the torques and the caller's
 ``settings`` dict; any difference raises ``ValueError`` naming the keys.
 ``resume=False`` deletes this module's files in ``out_dir`` and starts again.
@@ -58,8 +60,17 @@ a shared file system: each process writes its own chunk files, process 0 writes
 multi-host path follows the JAX multi-process model but is untested here: the test
 machine has one host.)
 
-Per-cell initial states, inertias or spins are not varied yet: ``omega0`` is one (3,)
-state for the whole sweep (``classify_batch`` takes one state).
+**Per-cell parameters.** Any of torque, inertia, spin and initial state may vary from
+cell to cell: ``craft`` may have batched leaves (A, B, C each a scalar or of shape (N,))
+and ``omega0`` may be (N, 3) (a spin rate is a per-cell state, e.g. (0, 0, w3[i])); a
+size-1 batch axis broadcasts. Per-cell arrays are chunked and padded exactly like the
+torques (the padding repeats the chunk's last cell), written to the chunk files
+(``inertia`` (n, 3) [kg m^2], ``omega0`` (n, 3) [rad/s]) and hashed into the resume
+settings: ``craft`` is then ``{"per_cell_ABC_sha256": ...}`` (sha256 of the (N, 3)
+float64 inertias) and ``omega0`` ``{"per_cell_sha256": ...}`` instead of the values.
+``results.csv`` gets extra trailing columns ``A,B,C`` (when the craft is per cell) and
+``w10,w20,w30`` (when the state is per cell), only then, so the shared-parameter file
+is unchanged. A per-cell state must not be zero.
 """
 
 from __future__ import annotations
@@ -80,7 +91,7 @@ from jaxtyping import ArrayLike
 
 from .body import Spacecraft
 from .classify import MOTION_NAMES
-from .taylor import classify_batch
+from .taylor import _batch_inputs, classify_batch
 
 __all__ = ["SweepResult", "run_sweep"]
 
@@ -159,14 +170,21 @@ def _check_inputs(craft, omega0, torques, t_end, chunk_size, tol, settings):
     if not np.all(np.isfinite(T)):
         bad = np.argwhere(~np.isfinite(T))[0]
         raise ValueError(f"torques must be finite, got {T[bad[0], bad[1]]} at {tuple(bad)}")
+    for name in "ABC":
+        v = np.asarray(getattr(craft, name))
+        if v.ndim == 1 and v.shape[0] not in (1, T.shape[0]):
+            raise ValueError(f"per-cell craft.{name} must have shape (N,) = ({T.shape[0]},) "
+                             f"like the torques, got {v.shape}")
     w0 = np.asarray(omega0, dtype=np.float64)
-    if w0.ndim == 2 and w0.shape == T.shape:
-        raise ValueError("per-cell initial states (omega0 of shape (N, 3)) are not supported "
-                         "yet: classify_batch takes one (3,) state")
-    if w0.shape != (3,):
-        raise ValueError(f"omega0 must have shape (3,), got {w0.shape}")
+    if w0.ndim == 2 and w0.shape[1] == 3 and w0.shape[0] not in (1, T.shape[0]):
+        raise ValueError(f"per-cell omega0 must have shape (N, 3) = {T.shape} like the "
+                         f"torques, got {w0.shape}")
+    inertia, w0, _ = _batch_inputs(craft, w0, T)
     if not np.all(np.isfinite(w0)):
         raise ValueError(f"omega0 must be finite, got {w0}")
+    if w0.ndim == 2 and not np.all(np.any(w0 != 0, axis=1)):
+        bad = int(np.nonzero(~np.any(w0 != 0, axis=1))[0][0])
+        raise ValueError(f"per-cell omega0[{bad}] is zero: there is no spin to recover")
     if isinstance(chunk_size, bool):
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
     try:
@@ -185,7 +203,7 @@ def _check_inputs(craft, omega0, torques, t_end, chunk_size, tol, settings):
         raise ValueError(f"need 0 < tol < 1, got {tol!r}")
     if settings is not None and not isinstance(settings, dict):
         raise ValueError(f"settings must be a dict or None, got {type(settings).__name__}")
-    return T, w0, cs, te
+    return T, inertia, w0, cs, te
 
 
 def _resolve_dtype(dtype):
@@ -247,15 +265,27 @@ def _read_chunk(path):
         return None
 
 
-def _write_csv(path, T, res):
+def _write_csv(path, T, res, inertia=None, w0=None):
+    """results.csv; per-cell inertias (columns A,B,C) and initial states (w10,w20,w30)
+    are appended only when given per cell."""
     names = np.array([MOTION_NAMES[int(c)] for c in range(len(MOTION_NAMES))])
+    header, extra = _CSV_HEADER, []
+    if inertia is not None:
+        header += ",A,B,C"
+        extra.append(inertia)
+    if w0 is not None:
+        header += ",w10,w20,w30"
+        extra.append(w0)
+    extra = np.concatenate(extra, axis=1).tolist() if extra else [()] * T.shape[0]
     tmp = path + f".tmp{os.getpid()}"
     with open(tmp, "w") as f:
-        f.write(_CSV_HEADER + "\n")
-        for row in zip(*T.T.tolist(), names[res["motion"]].tolist(), res["t_sep"].tolist(),
-                       res["t_first_min_w1"].tolist(), res["n_steps"].tolist(), strict=True):
+        f.write(header + "\n")
+        for row, ex in zip(zip(*T.T.tolist(), names[res["motion"]].tolist(),
+                               res["t_sep"].tolist(), res["t_first_min_w1"].tolist(),
+                               res["n_steps"].tolist(), strict=True), extra, strict=True):
+            tail = "".join(f",{v!r}" for v in ex)
             f.write(f"{row[0]!r},{row[1]!r},{row[2]!r},{row[3]},{row[4]!r},{row[5]!r},"
-                    f"{int(row[6])}\n")
+                    f"{int(row[6])}{tail}\n")
     os.replace(tmp, path)
 
 
@@ -326,9 +356,10 @@ def run_sweep(
     tol: float | None = None,
     settings: dict | None = None,
 ) -> SweepResult:
-    """Classify the recoveries of ``craft`` from ``omega0`` [rad/s] (one (3,) state)
-    under each constant body-fixed torque ``torques[i]`` [N m] (shape (N, 3)) over
-    0 <= t <= ``t_end`` [s] (module docstring).
+    """Classify the recoveries of ``craft`` from ``omega0`` [rad/s] (one (3,) state, or
+    (N, 3) per cell) under each constant body-fixed torque ``torques[i]`` [N m] (shape
+    (N, 3)) over 0 <= t <= ``t_end`` [s] (module docstring). ``craft`` may have batched
+    leaves A, B, C of shape (N,) (a craft per cell).
 
     ``chunk_size``: the most cells per chunk (clipped to N, rounded up to a multiple of
     the local device count; chunks are strided, module docstring); ``out_dir`` writes
@@ -342,7 +373,9 @@ def run_sweep(
     """
     t_start = time.perf_counter()
     c_start = _compile_seconds()
-    T, w0, cs, te = _check_inputs(craft, omega0, torques, t_end, chunk_size, tol, settings)
+    T, inertia, w0, cs, te = _check_inputs(craft, omega0, torques, t_end, chunk_size, tol,
+                                           settings)
+    per_craft, per_w0 = inertia.ndim == 2, w0.ndim == 2
     dt = _resolve_dtype(dtype)
     if tol is None:
         tol = 1e-13 if dt == jnp.float64 else 1e-6
@@ -360,14 +393,15 @@ def run_sweep(
     cs = _ceil_div(_ceil_div(n, n_chunks), nd) * nd  # as even as the chunk count allows
 
     core = {
-        "craft": {"A": float(craft.A), "B": float(craft.B), "C": float(craft.C)},
-        "omega0": [float(v) for v in w0],
+        "craft": ({"per_cell_ABC_sha256": _sha256(inertia)} if per_craft else
+                  {"A": float(inertia[0]), "B": float(inertia[1]), "C": float(inertia[2])}),
+        "omega0": ({"per_cell_sha256": _sha256(w0)} if per_w0 else [float(v) for v in w0]),
         "t_end": te,
         "tol": tol,
         "dtype": dt.name,
         "n_chunks": int(n_chunks),
         "N": int(n),
-        "torques_sha256": hashlib.sha256(np.ascontiguousarray(T).tobytes()).hexdigest(),
+        "torques_sha256": _sha256(T),
         **extra,
     }
     core = _jsonable(core)
@@ -403,19 +437,25 @@ def run_sweep(
             if have[i] or i % nproc != pid:
                 continue
             cells = np.arange(i, n, n_chunks)
-            rows = T[cells]
             pad = cs - cells.size
-            if pad:
-                rows = np.concatenate([rows, np.repeat(rows[-1:], pad, axis=0)])
-            r = classify_batch(craft, w0, rows, t_end=te, tol=tol, dtype=dt,
+            # Padding repeats the chunk's last cell (torque, craft and state alike).
+            idx = np.concatenate([cells, np.repeat(cells[-1:], pad)]) if pad else cells
+            rows = T[idx]
+            c_i = _cells_craft(craft, n, idx) if per_craft else craft
+            w_i = w0[idx] if per_w0 else w0
+            r = classify_batch(c_i, w_i, rows, t_end=te, tol=tol, dtype=dt,
                                devices=devices)
             for k in _FIELDS:
                 out[k][cells] = np.asarray(getattr(r, k))[:cells.size]
             have[i] = True
             if out_dir is not None:
                 chunk = {k: out[k][cells] for k in _FIELDS}
-                _write_chunk(out_dir, i, dict(chunk, torque=T[cells], cells=cells), core_json,
-                             digest)
+                chunk.update(torque=T[cells], cells=cells)
+                if per_craft:
+                    chunk["inertia"] = inertia[cells]
+                if per_w0:
+                    chunk["omega0"] = w0[cells]
+                _write_chunk(out_dir, i, chunk, core_json, digest)
             done += cells.size
             n_computed += cells.size
             prog.update(done, cells.size)
@@ -432,7 +472,8 @@ def run_sweep(
                 jax_version=jax.__version__, compile_s=float(compile_s),
                 elapsed_s=float(elapsed_s), n_computed=int(n_computed))
     if out_dir is not None and pid == 0:
-        _write_csv(os.path.join(out_dir, "results.csv"), T, out)
+        _write_csv(os.path.join(out_dir, "results.csv"), T, out,
+                   inertia if per_craft else None, w0 if per_w0 else None)
         _write_json(os.path.join(out_dir, "settings.json"), meta)
     return SweepResult(**out, compile_s=float(compile_s), elapsed_s=float(elapsed_s),
                        n_cells=int(n), n_computed=int(n_computed), settings=meta)
@@ -465,6 +506,19 @@ def _check_folder(out_dir, core, digest, n_chunks, have, out):
         for k in _FIELDS:
             out[k][cells] = z[k]
         have[i] = True
+
+
+def _sha256(x) -> str:
+    return hashlib.sha256(np.ascontiguousarray(x, dtype=np.float64).tobytes()).hexdigest()
+
+
+def _cells_craft(craft, n, idx):
+    """The craft of cells ``idx``: each batched leaf (shape (N,) or (1,)) indexed."""
+    def leaf(v):
+        v = jnp.asarray(v)
+        return jnp.broadcast_to(v, (n,))[idx] if v.ndim else v
+
+    return jax.tree.map(leaf, craft)
 
 
 def _ceil_div(a, b):

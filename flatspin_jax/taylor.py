@@ -1,6 +1,7 @@
 """A fast batch classifier of flat-spin recoveries: Taylor-series steps on lock-step lanes.
 
-What it computes, per case (a constant body-fixed torque, one craft, one initial state):
+What it computes, per case (a constant body-fixed torque, a craft and an initial state;
+the craft and the state may be shared by the batch or vary per case):
 
 * ``t_sep`` [s] - first + to - sign change of dE_sep = (AC/2B)(k1 w3^2 - k3 w1^2)
   (001 eq. 20b), NaN if none by ``t_end``;
@@ -222,18 +223,29 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
     cdtype = jnp.result_type(dtype, jnp.complex64)
     ncell = m1c.shape[0]
     L = lanes
-    k1, k2, k3 = k
-    Z0 = lax.complex(w0[0], w0[1]).astype(cdtype)
-    W0 = lax.complex(w0[2], jnp.zeros((), dtype)).astype(cdtype)
+    # Shared (scalar k, one (3,) w0) or per-case (k: three (Ncell,) arrays, w0: a tuple
+    # of three (Ncell,) arrays) craft and initial state; the shared path is unchanged.
+    per_k = jnp.ndim(k[0]) > 0
+    per_w0 = isinstance(w0, (tuple, list))
+    const = ("cell", "m1", "m2", "m3") + (("k1", "k2", "k3") if per_k else ())
+    if not per_w0:
+        Z0 = lax.complex(w0[0], w0[1]).astype(cdtype)
+        W0 = lax.complex(w0[2], jnp.zeros((), dtype)).astype(cdtype)
     i32 = jnp.int32
 
     def fresh(cell):
         ci = jnp.minimum(cell, ncell - 1)
         zc = jnp.zeros((L,), cdtype)
         zr = jnp.zeros((L,), dtype)
+        if per_w0:
+            z0 = lax.complex(w0[0][ci], w0[1][ci]).astype(cdtype)
+            wz = lax.complex(w0[2][ci], zr).astype(cdtype)
+        else:
+            z0, wz = zc + Z0, zc + W0
+        extra = dict(k1=k[0][ci], k2=k[1][ci], k3=k[2][ci]) if per_k else {}
         return dict(
-            cell=cell, act=cell < ncell, Z=zc + Z0, W=zc + W0, Zp=zc + Z0, Wp=zc + W0,
-            m1=m1c[ci], m2=m2c[ci], m3=m3c[ci],
+            cell=cell, act=cell < ncell, Z=z0, W=wz, Zp=z0, Wp=wz,
+            m1=m1c[ci], m2=m2c[ci], m3=m3c[ci], **extra,
             n_min=jnp.zeros((L,), i32), found=jnp.zeros((L,), bool),
             n_steps=jnp.zeros((L,), i32),
             r1Z=zc, r1W=zc, r1T=zr, r1L=zr, r1H=zr, r2Z=zc, r2W=zc, r2T=zr, r2L=zr, r2H=zr,
@@ -242,8 +254,10 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
     def step(st):
         w1, w2, w3, t = _unpack(st["Z"], st["W"])
         m1, m2, m3 = st["m1"], st["m2"], st["m3"]
+        kk = (st["k1"], st["k2"], st["k3"]) if per_k else k
+        k1, _, k3 = kk
         act = st["act"]
-        a, b, c = _coefficients(w1, w2, w3, (m1, m2, m3), k, order)
+        a, b, c = _coefficients(w1, w2, w3, (m1, m2, m3), kk, order)
         h = _step_size(a, b, c, order, tol)
         last = h >= t_end - t
         h = jnp.where(last, t_end - t, h)
@@ -278,7 +292,7 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
         new["Wp"] = jnp.where(act, st["W"], st["Wp"])
         new["Z"] = jnp.where(act, lax.complex(n1, n2), st["Z"])
         new["W"] = jnp.where(act, lax.complex(n3, t_new), st["W"])
-        changed = [key for key in new if key not in ("cell", "m1", "m2", "m3")]
+        changed = [key for key in new if key not in const]
         return dict(new, **dict(zip(changed, _fuse([new[key] for key in changed]), strict=True)))
 
     def harvest_refill(st, out, next_cell):
@@ -419,6 +433,13 @@ def classify_batch(
     """Classify the recoveries from ``omega0`` [rad/s] under each constant body-fixed
     torque ``torques[i]`` [N m] (shape (N, 3)) over 0 <= t <= ``t_end`` [s].
 
+    Per-case parameters: ``craft`` may have batched leaves (A, B, C each a scalar or of
+    shape (N,)) and ``omega0`` may be (N, 3); they broadcast against the torques (a
+    size-1 batch axis, e.g. torques of shape (1, 3), broadcasts too). Case i then uses
+    craft i, state i and torque i. With one craft and one (3,) state the inertia
+    coefficients and the state are shared scalars of the compiled loop, as before; per-
+    case ones ride along in each lane (refilled with its case).
+
     ``tol``: local Taylor tolerance (default 1e-13 in float64, 1e-6 in float32); ``order``
     overrides the Jorba-Zou order. ``lanes`` cases run in lock-step per device (None:
     N per device / 8, clipped to [256, 2048]) and finished lanes are refilled every
@@ -435,6 +456,9 @@ def classify_batch(
     torques = np.asarray(torques, dtype=np.float64)
     if torques.ndim != 2 or torques.shape[1] != 3:
         raise ValueError(f"torques must have shape (N, 3), got {torques.shape}")
+    inertia, w0_np, n = _batch_inputs(craft, omega0, torques)
+    if torques.shape[0] != n:
+        torques = np.broadcast_to(torques, (n, 3))
     if dtype is None:
         dtype = jnp.result_type(float)
     dtype = jnp.dtype(dtype)
@@ -446,13 +470,19 @@ def classify_batch(
     order = taylor_order(tol) if order is None else int(order)
     if order < 2:
         raise ValueError(f"order must be >= 2, got {order}")
-    A, B, C = (float(craft.A), float(craft.B), float(craft.C))
-    k = tuple(jnp.asarray(v, dtype) for v in ((C - B) / A, (C - A) / B, (B - A) / C))
     npdt = np.dtype(dtype.name)
-    m = (torques / np.array([A, B, C])).astype(npdt)
-    w0 = jnp.asarray(np.asarray(omega0, dtype=np.float64).astype(npdt))
+    if inertia.ndim == 1:  # one craft: scalar coefficients (the fast shared path)
+        A, B, C = (float(v) for v in inertia)
+        k = tuple(jnp.asarray(v, dtype) for v in ((C - B) / A, (C - A) / B, (B - A) / C))
+        kc = None
+        m = (torques / np.array([A, B, C])).astype(npdt)
+    else:  # per-case craft: (N, 3) inertias, per-case coefficients
+        A, B, C = inertia.T
+        kc = np.stack([(C - B) / A, (C - A) / B, (B - A) / C], axis=1).astype(npdt)
+        k = None
+        m = (torques / inertia).astype(npdt)
+    w0 = jnp.asarray(w0_np.astype(npdt)) if w0_np.ndim == 1 else None
     te = jnp.asarray(t_end, dtype)
-    n = m.shape[0]
     if devices is None:
         # XLA:CPU already spreads the fused step over the host's cores from one device
         # (measured: 2 cores busy); splitting over forced host devices was slower.
@@ -469,19 +499,25 @@ def classify_batch(
     # Queue order: expected-longest first (so no long case starts late and idles the
     # other lanes at the end), then dealt round-robin to the devices so each gets the
     # same mix. src[pos] = the case at queue position pos (padding repeats the last).
-    queue = _schedule(m, np.asarray(w0), schedule)
+    queue = _schedule(m, w0_np, schedule)
     src_pos = np.arange(per * nd).reshape(per, nd).T.reshape(-1)
     valid = src_pos < n
     src = queue[np.minimum(src_pos, n - 1)]
     mp = m[src]
     if nd == 1:
-        cols = [jax.device_put(mp[:, i], devices[0]) for i in range(3)]
-        out, _ = _lanes_jit(*cols, w0, k, te, **kw)
+        put = partial(jax.device_put, device=devices[0])
     else:
         mesh = jax.sharding.Mesh(np.asarray(devices), ("d",))
-        shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("d"))
-        cols = [jax.device_put(mp[:, i], shard) for i in range(3)]
-        out, _ = _sharded(mesh, kw)(*cols, w0, k, te)
+        put = partial(jax.device_put,
+                      device=jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("d")))
+    cols = [put(mp[:, i]) for i in range(3)]
+    w0_arg = w0 if w0 is not None else tuple(
+        put(np.ascontiguousarray(w0_np[src, i].astype(npdt))) for i in range(3))
+    k_arg = k if kc is None else tuple(put(np.ascontiguousarray(kc[src, i])) for i in range(3))
+    if nd == 1:
+        out, _ = _lanes_jit(*cols, w0_arg, k_arg, te, **kw)
+    else:
+        out, _ = _sharded(mesh, kw, w0 is None, kc is not None)(*cols, w0_arg, k_arg, te)
     def unqueue(x):
         x = np.asarray(x)
         y = np.empty((n,) + x.shape[1:], x.dtype)
@@ -511,10 +547,10 @@ def classify_batch(
         Ws.append(out[tag + "W"][idx])
         Ls.append(out[tag + "L"][idx])
         Hs.append(out[tag + "H"][idx])
+    rec = np.concatenate(idx_all)
     times = _locate_host(np.concatenate(Zs), np.concatenate(Ws), np.concatenate(Ls),
-                         np.concatenate(Hs),
-                         m[np.concatenate(idx_all)], np.concatenate(is_sep), k, order,
-                         double, devices[0])
+                         np.concatenate(Hs), m[rec], np.concatenate(is_sep),
+                         k if kc is None else kc[rec], order, double, devices[0])
     pos = 0
     for idx, dest in zip(idx_all, (t_sep, t2, t1), strict=True):
         dest[idx] = times[pos:pos + idx.size]
@@ -529,6 +565,40 @@ def classify_batch(
                         t_second_min_w1=t2, n_steps=out["n_steps"], ok=out["ok"])
 
 
+def _batch_inputs(craft, omega0, torques):
+    """Validate and broadcast the batch axes of the craft, state and torques.
+
+    Returns (inertia, w0, N): inertia (3,) for one craft or (N, 3) when ``craft``'s
+    leaves A, B, C have shape (N,) (or (1,)); w0 (3,) for one state or (N, 3); N the
+    common batch size (torques (N, 3) or (1, 3)).
+    """
+    leaves = [np.asarray(v, dtype=np.float64) for v in (craft.A, craft.B, craft.C)]
+    n = torques.shape[0]
+    sizes = [n]
+    for name, v in zip("ABC", leaves, strict=True):
+        if v.ndim > 1:
+            raise ValueError(f"craft.{name} must be a scalar or shape (N,), got {v.shape}")
+        if v.ndim == 1:
+            sizes.append(v.shape[0])
+    w0 = np.asarray(omega0, dtype=np.float64)
+    if w0.shape != (3,) and (w0.ndim != 2 or w0.shape[1] != 3):
+        raise ValueError(f"omega0 must have shape (3,) or (N, 3), got {w0.shape}")
+    if w0.ndim == 2:
+        sizes.append(w0.shape[0])
+    big = {s for s in sizes if s != 1}
+    if len(big) > 1:
+        raise ValueError(f"batch sizes do not broadcast: torques {torques.shape}, "
+                         f"craft {[v.shape for v in leaves]}, omega0 {w0.shape}")
+    n = big.pop() if big else 1
+    if all(v.ndim == 0 for v in leaves):
+        inertia = np.array([float(v) for v in leaves])
+    else:
+        inertia = np.stack([np.broadcast_to(v, (n,)) for v in leaves], axis=1)
+    if w0.ndim == 2:
+        w0 = np.broadcast_to(w0, (n, 3))
+    return inertia, w0, n
+
+
 def _schedule(m, w0, schedule):
     """Queue order of the cases (a permutation of range(N)).
 
@@ -536,20 +606,25 @@ def _schedule(m, w0, schedule):
     cost the most steps; from a spin about +-z they are those with m2 w3(0) > 0 (001
     Fig. 2, first quadrant for +z). Sorting by m2 sign(w3(0)) descending, then by |m|
     descending, puts them first and leaves the cheap fast recoveries for the end.
+    ``w0`` is one (3,) state or per-case states (N, 3): the sign is then each case's
+    own w3(0) (m is per case already, so per-case inertias need nothing more).
     """
     n = m.shape[0]
     if schedule is None:
         return np.arange(n)
     if schedule != "auto":
         raise ValueError(f"schedule must be 'auto' or None, got {schedule!r}")
-    sgn = 1.0 if float(w0[2]) >= 0 else -1.0
+    w3 = np.asarray(w0, dtype=np.float64)[..., 2]
+    sgn = np.where(w3 >= 0, 1.0, -1.0)
     key2 = m[:, 1] * sgn
     key3 = np.sqrt(np.sum(m.astype(np.float64) ** 2, axis=1))
     return np.lexsort((-key3, -key2)).astype(np.int64)
 
 
 def _locate_host(Z, W, Lo, Hi, m, is_sep, k, order, double, device):
-    """Pad the records to a power-of-two bucket (few recompiles) and refine them."""
+    """Pad the records to a power-of-two bucket (few recompiles) and refine them.
+
+    ``k``: the shared coefficients (three scalars) or per-record ones, shape (n, 3)."""
     n = Z.shape[0]
     if n == 0:
         return np.zeros((0,), Hi.dtype)
@@ -563,6 +638,9 @@ def _locate_host(Z, W, Lo, Hi, m, is_sep, k, order, double, device):
     Z, W, Lo, Hi, m, is_sep = (padded(x) for x in (Z, W, Lo, Hi, m, is_sep))
     args = [jax.device_put(x, device)
             for x in (Z, W, Lo, Hi, m[:, 0], m[:, 1], m[:, 2], is_sep)]
+    if isinstance(k, np.ndarray):
+        k = padded(k)
+        k = tuple(jax.device_put(np.ascontiguousarray(k[:, i]), device) for i in range(3))
     res = _locate(*args, k, order=order, iters=12 if double else 8)
     return np.asarray(res)[:n]
 
@@ -570,12 +648,15 @@ def _locate_host(Z, W, Lo, Hi, m, is_sep, k, order, double, device):
 _SHARDED_CACHE: dict = {}
 
 
-def _sharded(mesh, kw):
-    key = (tuple(d.id for d in mesh.devices.flat), tuple(sorted(kw.items())))
+def _sharded(mesh, kw, per_w0=False, per_k=False):
+    key = (tuple(d.id for d in mesh.devices.flat), tuple(sorted(kw.items())), per_w0, per_k)
     if key not in _SHARDED_CACHE:
         P = jax.sharding.PartitionSpec
         body = partial(_lanes_jit, **kw)
-        f = jax.shard_map(body, mesh=mesh, in_specs=(P("d"), P("d"), P("d"), P(), P(), P()),
+        spec_w0 = P("d") if per_w0 else P()
+        spec_k = P("d") if per_k else P()
+        f = jax.shard_map(body, mesh=mesh,
+                          in_specs=(P("d"), P("d"), P("d"), spec_w0, spec_k, P()),
                           out_specs=(P("d"), P("d")), check_vma=False)
         _SHARDED_CACHE[key] = jax.jit(f)
     return _SHARDED_CACHE[key]
