@@ -11,7 +11,6 @@ docs/figures); ``--json`` alone also prints the JSON. The paper craft (200, 300,
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import time
@@ -23,7 +22,7 @@ jax.config.update("jax_enable_x64", True)  # a script owns its process
 import numpy as np  # noqa: E402
 
 from flatspin_jax.plots import plot_inertia_triangle  # noqa: E402
-from flatspin_jax.studies import inertia_triangle, to_jsonable  # noqa: E402
+from flatspin_jax.studies import inertia_triangle, write_study  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -57,13 +56,8 @@ def main(argv=None) -> int:
               f"{res['T1_star_norm'][i, j]:13.5f}")
     print(f"elapsed {res['elapsed_s']:.1f} s")
 
-    png = out / "inertia_triangle.png"
-    plot_inertia_triangle(res, path=png)
-    payload = json.dumps(to_jsonable(res))
-    jpath = out / "inertia_triangle.json" if args.json in (None, "-") else pathlib.Path(args.json)
-    jpath.write_text(payload)
-    if args.json == "-":
-        print(payload)
+    png, jpath = write_study(res, plot_inertia_triangle, out, "inertia_triangle", args.json,
+                             indent=None)
     print(f"wrote {png} and {jpath}", file=sys.stderr)
     return 0
 

@@ -11,7 +11,6 @@ fixed torque is T = (10, -10, 0) N m. Writes DIR/phase_sweep.png and DIR/phase_s
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import time
@@ -24,7 +23,7 @@ import numpy as np  # noqa: E402
 
 from flatspin_jax.body import Spacecraft  # noqa: E402
 from flatspin_jax.plots import plot_phase_sweep  # noqa: E402
-from flatspin_jax.studies import phase_sweep, to_jsonable  # noqa: E402
+from flatspin_jax.studies import phase_sweep, write_study  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CASES = {0.0: "A", 90.0: "C", 180.0: "B", 270.0: "D"}
@@ -75,13 +74,7 @@ def main(argv=None) -> int:
               f"{np.max(nu['T1_star']):.3f} N m")
     print(f"elapsed {res['elapsed_s']:.1f} s")
 
-    png = out / "phase_sweep.png"
-    plot_phase_sweep(res, path=png)
-    payload = json.dumps(to_jsonable(res), indent=1)
-    jpath = out / "phase_sweep.json" if args.json in (None, "-") else pathlib.Path(args.json)
-    jpath.write_text(payload)
-    if args.json == "-":
-        print(payload)
+    png, jpath = write_study(res, plot_phase_sweep, out, "phase_sweep", args.json, indent=1)
     print(f"wrote {png} and {jpath}", file=sys.stderr)
     return 0
 

@@ -11,7 +11,6 @@ alone also prints the JSON, ``--json FILE`` writes it to FILE instead.
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import time
@@ -24,7 +23,7 @@ import numpy as np  # noqa: E402
 
 from flatspin_jax.body import Spacecraft  # noqa: E402
 from flatspin_jax.plots import plot_polar_sweep  # noqa: E402
-from flatspin_jax.studies import polar_sweep, to_jsonable  # noqa: E402
+from flatspin_jax.studies import polar_sweep, write_study  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -63,13 +62,7 @@ def main(argv=None) -> int:
                       f"(001 Table 2: 1.135; long run 1.1303)")
     print(f"elapsed {res['elapsed_s']:.1f} s")
 
-    png = out / "polar_sweep.png"
-    plot_polar_sweep(res, path=png)
-    payload = json.dumps(to_jsonable(res), indent=1)
-    jpath = out / "polar_sweep.json" if args.json in (None, "-") else pathlib.Path(args.json)
-    jpath.write_text(payload)
-    if args.json == "-":
-        print(payload)
+    png, jpath = write_study(res, plot_polar_sweep, out, "polar_sweep", args.json, indent=1)
     print(f"wrote {png} and {jpath}", file=sys.stderr)
     return 0
 

@@ -12,8 +12,6 @@ Every function here takes *one* state and works unchanged under ``jax.jit``,
 
 from __future__ import annotations
 
-import math
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -230,8 +228,3 @@ def nutation_angle_z(craft: Spacecraft, omega: ArrayLike) -> Array:
     safe = jnp.where(hxy2 > 0, hxy2, 1.0)
     hxy = jnp.where(hxy2 > 0, jnp.sqrt(safe), 0.0)
     return jnp.arctan2(hxy, h[..., 2])
-
-
-def rpm_to_rad_s(rpm: float) -> float:
-    """Revolutions per minute to rad/s."""
-    return float(rpm) * 2.0 * math.pi / 60.0

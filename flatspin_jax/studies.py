@@ -33,6 +33,7 @@ from .states import nutated_state, rpm_to_rad_s
 from .torque import polar_torque
 
 __all__ = [
+    "write_study",
     "to_jsonable",
     "batch_metrics",
     "polar_sweep",
@@ -69,6 +70,25 @@ def to_jsonable(obj):
         v = float(obj)
         return v if math.isfinite(v) else None
     return obj
+
+
+def write_study(result: dict, plot, out_dir, name: str, json_arg=None, *, indent=1):
+    """Save a study the way the experiment scripts do: ``out_dir/name.png`` drawn by
+    ``plot(result, path=...)`` and the JSON of ``result`` in ``out_dir/name.json``, or in
+    ``json_arg`` when it is a file name; ``json_arg == "-"`` also prints the JSON.
+    Returns (png path, json path)."""
+    import json
+    import pathlib
+
+    out = pathlib.Path(out_dir)
+    png = out / f"{name}.png"
+    plot(result, path=png)
+    payload = json.dumps(to_jsonable(result), indent=indent)
+    jpath = out / f"{name}.json" if json_arg in (None, "-") else pathlib.Path(json_arg)
+    jpath.write_text(payload)
+    if json_arg == "-":
+        print(payload)
+    return png, jpath
 
 
 def _f64(x):

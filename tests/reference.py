@@ -107,8 +107,12 @@ def _first(ts, after=-math.inf):
 
 
 def reference_events(inertia, omega0, torque, *, t_end: float = 200.0,
-                     rtol: float = RTOL, atol: float = ATOL) -> RefEvents:
-    """Solve 0 <= t <= t_end and return the recovery events (module docstring)."""
+                     rtol: float = RTOL, atol: float = ATOL,
+                     stop_at_crossing: bool = False) -> RefEvents:
+    """Solve 0 <= t <= t_end and return the recovery events (module docstring).
+
+    ``stop_at_crossing`` ends the solve at the separatrix crossing (enough for the motion
+    class and t_sep; the w3/w2 zeros after it are then NaN)."""
     A, B, C = (float(v) for v in inertia)
     T = [float(v) for v in torque] + [0.0] * (3 - len(torque))
     args = (A, B, C, *T)
@@ -122,6 +126,7 @@ def reference_events(inertia, omega0, torque, *, t_end: float = 200.0,
         return dE_sep((A, B, C), w)
 
     sep.direction = -1.0
+    sep.terminal = stop_at_crossing
 
     def w3(t, w, *a):
         return w[2]
@@ -131,8 +136,8 @@ def reference_events(inertia, omega0, torque, *, t_end: float = 200.0,
 
     sol = solve_ivp(euler_rhs, (0.0, t_end), np.asarray(omega0, float), method="DOP853",
                     rtol=rtol, atol=atol, args=args, events=[w1_rate, sep, w3, w2],
-                    dense_output=True)
-    if sol.status != 0:
+                    dense_output=not stop_at_crossing)
+    if sol.status not in (0, 1):
         raise RuntimeError(sol.message)
     # scipy reports an event at t0 when g(t0) == 0 exactly (w2 of a flat spin): skip t = 0.
     mins = [t for t in sol.t_events[0] if t > 0]

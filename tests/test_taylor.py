@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from reference import reference_events
 
 from flatspin_jax.body import Spacecraft
 from flatspin_jax.classify import FAST_RECOVERY, NO_RECOVERY, SLOW_RECOVERY, motion_code
@@ -19,7 +19,6 @@ from flatspin_jax.taylor import classify_batch, taylor_order
 
 CRAFT = Spacecraft(200.0, 300.0, 400.0)
 A, B, C = 200.0, 300.0, 400.0
-K1, K2, K3 = (C - B) / A, (C - A) / B, (B - A) / C
 W0 = 5.0 * 2.0 * math.pi / 60.0
 OMEGA0 = np.array([0.0, 0.0, W0])
 T_STAR = 16.220220348  # T1* [N m] of the paper craft, tests/test_paper_001.py
@@ -31,30 +30,15 @@ def grid_cells(n=N_GRID):
     return np.stack([T1.ravel(), T2.ravel(), np.zeros(T1.size)], axis=1)
 
 
-def scipy_reference(T, rtol=1e-12, atol=1e-14):
-    """(motion, t_sep, t_first_min_w1, t_second_min_w1) by DOP853 with scipy events."""
-    m = (T[0] / A, T[1] / B, T[2] / C)
-
-    def rhs(t, w):
-        return [m[0] - K1 * w[1] * w[2], m[1] + K2 * w[0] * w[2], m[2] - K3 * w[0] * w[1]]
-
-    def sep(t, w):
-        return K1 * w[2] ** 2 - K3 * w[0] ** 2
-
-    sep.terminal, sep.direction = True, -1.0
-
-    def dw1(t, w):
-        return m[0] - K1 * w[1] * w[2]
-
-    dw1.direction = 1.0
-    sol = solve_ivp(rhs, (0.0, 200.0), OMEGA0, method="DOP853", rtol=rtol, atol=atol,
-                    events=[sep, dw1])
-    mins = [t for t in sol.t_events[1] if t > 0] + [math.nan, math.nan]
-    if len(sol.t_events[0]) == 0:
-        return NO_RECOVERY, math.nan, mins[0], mins[1]
-    t_sep = float(sol.t_events[0][0])
-    slow = mins[1] < t_sep
-    return (SLOW_RECOVERY if slow else FAST_RECOVERY), t_sep, mins[0], mins[1]
+def scipy_reference(T):
+    """(motion, t_sep, t_first_min_w1, t_second_min_w1) from tests/reference.py (DOP853,
+    rtol 1e-12), stopped at the crossing."""
+    ev = reference_events((A, B, C), OMEGA0, T, stop_at_crossing=True)
+    if not math.isfinite(ev.t_sep):
+        return NO_RECOVERY, math.nan, ev.t_first_min_w1, ev.t_second_min_w1
+    slow = ev.t_second_min_w1 < ev.t_sep
+    return (SLOW_RECOVERY if slow else FAST_RECOVERY), ev.t_sep, ev.t_first_min_w1, \
+        ev.t_second_min_w1
 
 
 @pytest.fixture(scope="module")
