@@ -26,6 +26,7 @@ __all__ = [
     "delta_E_min",
     "nutation_angle_x",
     "nutation_angle_z",
+    "coast_nutation_angle",
     "angular_momentum",
 ]
 
@@ -228,3 +229,27 @@ def nutation_angle_z(craft: Spacecraft, omega: ArrayLike) -> Array:
     safe = jnp.where(hxy2 > 0, hxy2, 1.0)
     hxy = jnp.where(hxy2 > 0, jnp.sqrt(safe), 0.0)
     return jnp.arctan2(hxy, h[..., 2])
+
+
+def coast_nutation_angle(craft: Spacecraft, omega: ArrayLike) -> Array:
+    """Largest nutation angle about the minor axis over the torque-free motion from
+    ``omega`` [rad]: the final nutation after a thruster cut-off.
+
+    Derivation (Euler, T = 0: E and H^2 constant). Eliminating w2 from 2E and H^2,
+    A(B - A) w1^2 = (2EB - H^2) + C(C - B) w3^2, so about x (dE_sep < 0, i.e.
+    2EB > H^2) |w1| is least where w3 = 0, and there the angle between H and the x axis,
+    cos(nu) = A|w1|/H, is largest:
+
+        sin^2(nu_max) = 2 A B dE_max / ((B - A) H^2),  dE_max = H^2/2A - E (001 eq. 20a).
+
+    sin^2 = 1 is the separatrix (|w1| reaches 0): the angle is pi/2 there and for motion
+    about the major axis (returned as pi/2). The recovery margin at cut-off, the relative
+    distance to the separatrix (E - H^2/2B) / (H^2/2A - H^2/2B), is cos^2(nu_max).
+    Measured from either end of the x axis (a recovery to -x is a spin about x too).
+    """
+    c = craft
+    s2 = 2 * c.A * c.B * delta_E_max(c, omega) / ((c.B - c.A) * h_squared(c, omega))
+    s2 = jnp.clip(s2, 0.0, 1.0)
+    # sqrt has an infinite derivative at 0 (a pure spin): guard it.
+    safe = jnp.where(s2 > 0, s2, 1.0)
+    return jnp.where(s2 > 0, jnp.arcsin(jnp.sqrt(safe)), 0.0)

@@ -42,7 +42,7 @@ import numpy as np
 
 from .analytic.minor_axis import critical_torque
 from .body import Spacecraft
-from .design import recovery_margins
+from .design.margins import recovery_margins
 from .simulate import SolverOptions
 
 __all__ = ["METRICS", "PARAMETERS", "sensitivity_table", "format_sensitivity_table",

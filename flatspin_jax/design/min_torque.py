@@ -1,0 +1,172 @@
+"""Min-torque search: the smallest |T| (and its direction) that still recovers fast."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..body import Spacecraft
+from ..classify import motion_code
+from ..torque import polar_torque
+from .margins import recovery_margins
+
+__all__ = ["MinTorqueResult", "min_torque_search"]
+
+
+class MinTorqueResult(NamedTuple):
+    """Outcome of :func:`min_torque_search` (torque in N m, angles in deg, times in s).
+
+    ``magnitude`` is the feasible end of the final bracket (a fast recovery at
+    ``alpha_deg``); ``bracket`` = (infeasible, feasible) magnitudes; ``fast_margin`` the
+    smooth margin [rad/s^2] there (:func:`recovery_margins`, >= 0 up to ``tol``).
+    """
+
+    magnitude: float
+    alpha_deg: float
+    torque: tuple[float, float, float]
+    t_sep: float
+    motion: str
+    fast_margin: float
+    dE_max_final: float
+    bracket: tuple[float, float]
+    converged: bool
+    iterations: int
+
+
+def min_torque_search(
+    craft: Spacecraft,
+    omega0,
+    *,
+    alpha_range_deg: tuple[float, float] = (-90.0, 0.0),
+    n_alpha: int = 46,
+    magnitude_bracket: tuple[float, float] | None = None,
+    tol: float = 1e-3,
+    alpha_tol_deg: float = 1e-3,
+    max_iter: int = 60,
+    t_end: float = 200.0,
+    progress: bool = False,
+) -> MinTorqueResult:
+    """Smallest equatorial torque |T| [N m] (and its direction alpha [deg], T = |T| (cos
+    alpha, sin alpha, 0)) that still gives a fast recovery (classify.py rule).
+
+    Formulation. With the smooth margin m(|T|, alpha) = ``fast_margin`` of
+    :func:`recovery_margins` (> 0 exactly where the recovery is fast, continuous across
+    the fast/slow boundary), the fast set at |T| is {alpha : m > 0}, an interval that
+    shrinks to a point at the minimum: h(|T|) = max_alpha m(|T|, alpha) changes sign at
+    the minimal |T|, and the direction there is the maximiser. So:
+
+    * inner: h(|T|) by a vmapped grid of ``n_alpha`` directions over ``alpha_range_deg``
+      (the default covers the 4th quadrant, T1 > 0 > T2, where 001 sec. 3.4 places fast
+      recoveries below T1*), then golden-section refinement of the best grid point's
+      neighbours until the alpha bracket is < ``alpha_tol_deg``;
+    * outer: a sign-changing bracket [|T|_lo, |T|_hi] (default [0.25, 1.05] T1*, with
+      T1* from 000 eqs. 25-27: h(1.05 T1*) > 0 on the T1 axis), narrowed by the Illinois
+      variant of regula falsi on h (bisection while h is NaN, i.e. no recovery at any
+      grid direction) until |T|_hi - |T|_lo < ``tol`` [N m].
+
+    Converged means the bracket met ``tol``. The returned ``magnitude`` is |T|_hi, the
+    feasible end, and ``alpha_deg`` its maximiser (a fast recovery). The grid only has to
+    land in the basin of the maximiser (m is unimodal in alpha near the minimum, measured
+    on the paper craft); the grid resolution does not limit the accuracy.
+    ``progress=True`` prints one line per iteration.
+    """
+    from ..analytic.minor_axis import critical_torque
+
+    w0 = jnp.asarray(omega0)
+    lo_a, hi_a = (float(v) for v in alpha_range_deg)
+    if not (math.isfinite(lo_a) and math.isfinite(hi_a) and lo_a < hi_a):
+        raise ValueError(f"alpha_range_deg must be an increasing pair, got {alpha_range_deg!r}")
+    if not tol > 0:
+        raise ValueError(f"tol must be positive [N m], got {tol!r}")
+    if magnitude_bracket is None:
+        t_star = float(critical_torque(craft, w0)[0])
+        magnitude_bracket = (0.25 * t_star, 1.05 * t_star)
+    m_lo, m_hi = (float(v) for v in magnitude_bracket)
+    if not 0 < m_lo < m_hi:
+        raise ValueError(f"magnitude_bracket must satisfy 0 < lo < hi, got {magnitude_bracket!r}")
+    grid = jnp.asarray(np.linspace(lo_a, hi_a, n_alpha))
+    step = (hi_a - lo_a) / (n_alpha - 1)
+
+    def margin(mag, a_deg):
+        return recovery_margins(craft, w0, polar_torque(mag, jnp.deg2rad(a_deg)),
+                                t_end=t_end).fast_margin
+
+    grid_margins = jax.jit(jax.vmap(margin, in_axes=(None, 0)))
+    one_margin = jax.jit(margin)
+
+    def finite(v):
+        return v if math.isfinite(v) else -math.inf
+
+    def h(mag):
+        """max over alpha of the margin at |T| = mag: (value, maximiser [deg])."""
+        gm = np.asarray(grid_margins(jnp.asarray(mag), grid))
+        gm = np.where(np.isfinite(gm), gm, -np.inf)
+        i = int(np.argmax(gm))
+        if not np.isfinite(gm[i]):
+            return -math.inf, float(grid[i])
+        a, b = max(float(grid[i]) - step, lo_a), min(float(grid[i]) + step, hi_a)
+        r = (math.sqrt(5.0) - 1.0) / 2.0
+        x1, x2 = b - r * (b - a), a + r * (b - a)
+        f1, f2 = finite(float(one_margin(mag, x1))), finite(float(one_margin(mag, x2)))
+        while b - a > alpha_tol_deg:
+            if f1 >= f2:
+                b, x2, f2 = x2, x1, f1
+                x1 = b - r * (b - a)
+                f1 = finite(float(one_margin(mag, x1)))
+            else:
+                a, x1, f1 = x1, x2, f2
+                x2 = a + r * (b - a)
+                f2 = finite(float(one_margin(mag, x2)))
+        best = max((f1, x1), (f2, x2), (float(gm[i]), float(grid[i])))
+        return best
+
+    h_hi, a_hi = h(m_hi)
+    if not h_hi > 0:
+        raise ValueError(f"no fast-recovery direction at the upper bracket |T| = {m_hi} N m")
+    h_lo, _ = h(m_lo)
+    if h_lo > 0:
+        raise ValueError(f"the lower bracket |T| = {m_lo} N m already recovers fast")
+
+    side, n, converged = 0, 0, False
+    for n in range(1, max_iter + 1):
+        if m_hi - m_lo < tol:
+            converged = True
+            break
+        if math.isfinite(h_lo):
+            # Illinois: halve the weight of an end that is kept twice in a row.
+            w_lo = h_lo * (0.5 if side == -1 else 1.0)
+            w_hi = h_hi * (0.5 if side == +1 else 1.0)
+            m_new = m_lo + (m_hi - m_lo) * (-w_lo) / (w_hi - w_lo)
+            m_new = min(max(m_new, m_lo + 1e-3 * (m_hi - m_lo)), m_hi - 1e-3 * (m_hi - m_lo))
+        else:
+            m_new = 0.5 * (m_lo + m_hi)
+        h_new, a_new = h(m_new)
+        if h_new > 0:
+            m_hi, h_hi, a_hi, side = m_new, h_new, a_new, -1
+        else:
+            m_lo, h_lo, side = m_new, h_new, +1
+        if progress:
+            print(f"  iter {n:3d}: |T| in [{m_lo:.6f}, {m_hi:.6f}] N m, alpha = {a_hi:.4f} "
+                  f"deg, max margin = {h_new:+.3e} rad/s^2", flush=True)
+    else:
+        converged = m_hi - m_lo < tol
+
+    T = polar_torque(m_hi, jnp.deg2rad(a_hi))
+    met = recovery_margins(craft, w0, T, t_end=t_end)
+    code = int(motion_code(met.metrics))
+    return MinTorqueResult(
+        magnitude=float(m_hi),
+        alpha_deg=float(a_hi),
+        torque=tuple(float(t) for t in T),
+        t_sep=float(met.metrics.t_sep),
+        motion={0: "no_recovery", 1: "fast_recovery", 2: "slow_recovery"}[code],
+        fast_margin=float(met.fast_margin),
+        dE_max_final=float(met.metrics.dE_max_final),
+        bracket=(float(m_lo), float(m_hi)),
+        converged=converged,
+        iterations=n,
+    )
