@@ -27,15 +27,27 @@ class SolverOptions(eqx.Module):
     times then agree with scipy DOP853 at rtol 1e-12 to ~1e-8 s); rtol = 1e-6, atol = 1e-8
     rad/s in float32 (event times to ~1e-3 s, see tests). ``max_steps`` bounds the
     saved-step buffer; 200 s of the paper craft at |T| = 56 N m takes about 4500 steps.
+
+    Reverse mode: ``adjoint=None`` (the default) means diffrax's
+    RecursiveCheckpointAdjoint with one checkpoint per possible step (``max_steps``), so the
+    backward pass never recomputes the forward one. Measured on the paper craft (16 N m,
+    200 s, 875 steps, 2 cores): grad of dE_max(inf) 2.6x one forward metric evaluation,
+    against 4.9x with diffrax's default log2(max_steps) checkpoints, at the same memory
+    for a batch of 32 (the saved-step buffers dominate) and a shorter compile
+    (``experiments/bench_design.py``).
     """
 
     solver: diffrax.AbstractSolver = eqx.field(static=True, default_factory=diffrax.Dopri8)
     rtol: float | None = eqx.field(static=True, default=None)
     atol: float | None = eqx.field(static=True, default=None)
     max_steps: int = eqx.field(static=True, default=8192)
-    adjoint: diffrax.AbstractAdjoint = eqx.field(
-        static=True, default_factory=diffrax.RecursiveCheckpointAdjoint
-    )
+    adjoint: diffrax.AbstractAdjoint | None = eqx.field(static=True, default=None)
+
+    def resolved_adjoint(self) -> diffrax.AbstractAdjoint:
+        """The adjoint passed to diffrax (``adjoint=None``: full checkpointing, above)."""
+        if self.adjoint is None:
+            return diffrax.RecursiveCheckpointAdjoint(checkpoints=int(self.max_steps))
+        return self.adjoint
 
     def tolerances(self, dtype) -> tuple[float, float]:
         """(rtol, atol) for states of ``dtype``."""
@@ -139,7 +151,7 @@ def _simulate(craft, omega0, torque, t_end, options) -> Trajectory:
         saveat=diffrax.SaveAt(t0=True, steps=True, dense=True),
         stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
         max_steps=options.max_steps,
-        adjoint=options.adjoint,
+        adjoint=options.resolved_adjoint(),
         throw=False,
     )
     ok = sol.result == diffrax.RESULTS.successful
