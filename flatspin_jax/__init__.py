@@ -11,6 +11,7 @@ from importlib.metadata import version as _version
 
 from . import analytic as analytic
 from .body import Spacecraft as Spacecraft
+from .body import coast_nutation_angle as coast_nutation_angle
 from .body import delta_E_max as delta_E_max
 from .body import delta_E_min as delta_E_min
 from .body import delta_E_sep as delta_E_sep
@@ -31,8 +32,11 @@ from .states import explicit_state as explicit_state
 from .states import flat_spin as flat_spin
 from .states import nutated_state as nutated_state
 from .states import nutation_case as nutation_case
+from .torque import Face as Face
+from .torque import Thruster as Thruster
 from .torque import constant_torque as constant_torque
 from .torque import polar_torque as polar_torque
+from .torque import thruster_torque as thruster_torque
 
 try:
     __version__ = _version("flatspin_jax")

@@ -29,6 +29,12 @@ Elasticities:
 An elasticity is NaN where y is 0 or NaN (a margin at its boundary is not a relative
 quantity: read its derivative). Derivatives are forward mode (``jax.jacfwd`` with
 ``diffrax.ForwardMode()``): one solve with 7 tangents.
+
+:func:`thruster_sensitivity_table` is the same table for a torque made by a
+:class:`~flatspin_jax.torque.Thruster` (T = r x F d(tilt)): parameters A, B, C, Omega0,
+the force F, the two tilt angles and the lever-arm components r_x, r_y, r_z (one solve
+with 10 tangents); :func:`top_sensitivities` picks the largest elasticities of either
+table for a one-line summary.
 """
 
 from __future__ import annotations
@@ -44,9 +50,11 @@ from .analytic.minor_axis import critical_torque
 from .body import Spacecraft
 from .design.margins import recovery_margins
 from .simulate import SolverOptions
+from .torque import Thruster, thruster_torque, tilted_direction
 
-__all__ = ["METRICS", "PARAMETERS", "sensitivity_table", "format_sensitivity_table",
-           "critical_torque_of"]
+__all__ = ["METRICS", "PARAMETERS", "THRUSTER_METRICS", "THRUSTER_PARAMETERS",
+           "sensitivity_table", "thruster_sensitivity_table", "format_sensitivity_table",
+           "top_sensitivities", "critical_torque_of"]
 
 METRICS = ("T1_star", "t_sep", "dE_max_final", "fast_margin", "w1_first_min")
 PARAMETERS = ("A", "B", "C", "Omega0", "T1", "T2", "T3", "magnitude", "alpha", "elevation")
@@ -55,6 +63,15 @@ _UNITS = {"T1_star": "N m", "t_sep": "s", "dE_max_final": "N m", "fast_margin": 
           "Omega0": "rad/s", "T1": "N m", "T2": "N m", "T3": "N m", "magnitude": "N m",
           "alpha": "deg", "elevation": "deg"}
 _FORWARD = SolverOptions(adjoint=diffrax.ForwardMode())
+_LEGEND = ("Elasticities: d ln y / d ln x for A, B, C, Omega0, |T|; (dy/dT_i) |T| / y for "
+           "T1, T2, T3; (dy/d deg) / y for alpha, elevation.")
+
+THRUSTER_METRICS = ("t_sep", "dE_max_final", "fast_margin", "w1_first_min")
+THRUSTER_PARAMETERS = ("A", "B", "C", "Omega0", "F", "tilt_a", "tilt_b", "r_x", "r_y", "r_z")
+_THRUSTER_UNITS = {**{k: _UNITS[k] for k in THRUSTER_METRICS + PARAMETERS[:7]}, "F": "N",
+                   "tilt_a": "deg", "tilt_b": "deg", "r_x": "m", "r_y": "m", "r_z": "m"}
+_THRUSTER_LEGEND = ("Elasticities: d ln y / d ln x for A, B, C, Omega0, F; (dy/dr_i) |r| / y "
+                    "for r_x, r_y, r_z; (dy/d deg) / y for tilt_a, tilt_b.")
 
 
 def critical_torque_of(theta):
@@ -158,8 +175,7 @@ def format_sensitivity_table(table: dict) -> str:
     """A readable text table: one block per metric, parameters sorted by |elasticity|
     (NaN last)."""
     vals, units = table.get("_values", {}), table.get("_units", _UNITS)
-    lines = ["Elasticities: d ln y / d ln x for A, B, C, Omega0, |T|; (dy/dT_i) |T| / y for "
-             "T1, T2, T3; (dy/d deg) / y for alpha, elevation."]
+    lines = [table.get("_legend", _LEGEND)]
     for name in METRICS:
         if name not in table:
             continue
@@ -177,3 +193,128 @@ def format_sensitivity_table(table: dict) -> str:
             lines.append(f"  {p:<10} {vals.get(p, math.nan):>12.6g} {d['derivative']:>14.6g} "
                          f"{d['elasticity']:>11.4g}   [{units.get(name, '')}/{u}]")
     return "\n".join(lines)
+
+
+# -- thruster parameters -------------------------------------------------------------------
+
+
+def _thruster_metrics_of(theta, nominal, t_end):
+    """(t_sep, dE_max_final, fast_margin, w1_first_min) for theta = (A, B, C, Omega0, F,
+    tilt_a, tilt_b [rad], r_x, r_y, r_z); the torque r x F d(tilt) is built inside so that
+    the tangents of F, tilt and r reach the solve through it."""
+    T = thruster_torque(theta[7:10], theta[4], tilted_direction(nominal, theta[5:7]))
+    y = _metrics_of(jnp.concatenate([theta[:4], T]), t_end)
+    return y, (y, T)
+
+
+@jax.jit
+def _thruster_jacobians(theta, nominal, t_end):
+    # has_aux hands back the primal values of the same (forward-mode) solve: one solve.
+    jac, (y, T) = jax.jacfwd(_thruster_metrics_of, has_aux=True)(theta, nominal, t_end)
+    return y, T, jac
+
+
+def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
+                               tilt=(0.0, 0.0), *, t_end: float = 200.0) -> dict:
+    """Derivatives and elasticities of the recovery metrics w.r.t. the inertias, the spin
+    and the thruster, for a pure flat spin Omega0 [rad/s] about +z under the torque
+    ``thruster.torque(tilt)`` = r x F d(tilt) [N m], ``tilt`` = (a, b) [rad] from the
+    nominal direction (:func:`flatspin_jax.torque.tilted_direction`).
+
+    Parameters (``THRUSTER_PARAMETERS``) and their elasticities:
+
+    * A, B, C [kg m^2], Omega0 [rad/s], F [N]: d ln y / d ln x. Since T is linear in F,
+      the F elasticity equals the |T| ("magnitude") elasticity of :func:`sensitivity_table`
+      at the same torque;
+    * tilt_a, tilt_b [deg]: (dy/d deg) / y, the relative change per degree of tilt along
+      e1 (in the plane of the nominal direction and z x n) and e2 (of
+      :func:`~flatspin_jax.torque.cone_basis`), as for alpha;
+    * r_x, r_y, r_z [m]: (dy/dr_i) |r| / y, the relative change per unit relative change of
+      the lever arm |r| applied to that component alone (finite at r_i = 0).
+
+    Metrics (``THRUSTER_METRICS``): t_sep, dE_max_final, fast_margin, w1_first_min (module
+    docstring). T1_star is left out: it depends on A, B, C, Omega0 only, and those rows
+    are in :func:`sensitivity_table`.
+
+    Forward mode: one solve with the 10 tangents (the torque map is differentiated inside
+    the same ``jacfwd``). The nominal direction, the mounting cone and Isp are not
+    parameters (they do not enter the torque at a given tilt, or enter only through it).
+
+    Returns the structure of :func:`sensitivity_table` (``format_sensitivity_table`` and
+    ``json.dumps`` work on it) with ``"_values"`` holding the metric and parameter values
+    (tilt in deg) and the torque T1, T2, T3 [N m] at this tilt, ``"_units"``, ``"_legend"``
+    and ``"_thruster"`` (position, nominal direction, tilt [rad], torque as lists).
+    """
+    if not isinstance(thruster, Thruster):
+        raise TypeError(f"thruster must be a flatspin_jax.torque.Thruster, got {thruster!r}")
+    tilt = np.asarray(tilt, dtype=np.float64).ravel()
+    if tilt.shape != (2,) or not np.all(np.isfinite(tilt)):
+        raise ValueError(f"tilt needs 2 finite angles (a, b) [rad], got {tilt!r}")
+    if not (math.isfinite(float(Omega0)) and float(Omega0) > 0):
+        raise ValueError(f"Omega0 must be a positive spin rate [rad/s], got {Omega0!r}")
+    r = np.asarray(thruster.position, dtype=np.float64)
+    F = float(thruster.force)
+    theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0), F,
+                      *tilt, *r])
+    nominal = jnp.asarray(thruster.nominal_direction, dtype=jnp.float64)
+    y, T, jac = _thruster_jacobians(jnp.asarray(theta), nominal, jnp.asarray(float(t_end)))
+    y, T, jac = np.asarray(y), np.asarray(T), np.asarray(jac)
+
+    deg = math.pi / 180.0
+    r_norm = float(np.linalg.norm(r))
+    values = dict(zip(THRUSTER_METRICS, (float(v) for v in y), strict=True))
+    params = {"A": theta[0], "B": theta[1], "C": theta[2], "Omega0": theta[3], "F": F,
+              "tilt_a": math.degrees(tilt[0]), "tilt_b": math.degrees(tilt[1]),
+              "r_x": r[0], "r_y": r[1], "r_z": r[2]}
+
+    table: dict = {}
+    for j, name in enumerate(THRUSTER_METRICS):
+        yv = values[name]
+        out = {}
+        for k, p in enumerate(THRUSTER_PARAMETERS):
+            dv = float(jac[j, k])
+            if p in ("tilt_a", "tilt_b"):
+                dv, scale = dv * deg, 1.0  # per degree
+            elif p in ("r_x", "r_y", "r_z"):
+                scale = r_norm
+            else:
+                scale = float(params[p])
+            ok = math.isfinite(yv) and yv != 0.0 and math.isfinite(dv)
+            out[p] = {"derivative": dv, "elasticity": dv * scale / yv if ok else math.nan}
+        table[name] = out
+    table["_values"] = {**values, **{k: float(v) for k, v in params.items()},
+                        "T1": float(T[0]), "T2": float(T[1]), "T3": float(T[2])}
+    table["_units"] = dict(_THRUSTER_UNITS)
+    table["_legend"] = _THRUSTER_LEGEND
+    table["_thruster"] = {"position": r.tolist(),
+                          "nominal_direction": np.asarray(nominal).tolist(),
+                          "tilt_rad": tilt.tolist(), "torque": T.tolist()}
+    return table
+
+
+def top_sensitivities(table: dict, n: int = 5) -> list[dict]:
+    """The ``n`` entries of a sensitivity table (:func:`sensitivity_table` or
+    :func:`thruster_sensitivity_table`) with the largest |elasticity|, largest first.
+
+    Each is ``{"metric", "parameter", "elasticity", "derivative", "units", "text"}`` with
+    ``units`` those of the derivative ("N m/deg") and ``text`` one line for a report.
+    NaN elasticities (a metric at 0 or undefined) are skipped; ties keep table order.
+    """
+    if n < 0:
+        raise ValueError(f"n must be >= 0, got {n}")
+    units = table.get("_units", _UNITS)
+    entries = []
+    for metric, rows in table.items():
+        if metric.startswith("_"):
+            continue
+        for p, d in rows.items():
+            e = float(d["elasticity"])
+            if not math.isfinite(e):
+                continue
+            u = f"{units.get(metric, '')}/{units.get(p, '')}"
+            entries.append({"metric": metric, "parameter": p, "elasticity": e,
+                            "derivative": float(d["derivative"]), "units": u,
+                            "text": f"{metric} w.r.t. {p}: elasticity {e:+.3g} "
+                                    f"(d/d{p} = {float(d['derivative']):.4g} {u})"})
+    entries.sort(key=lambda x: -abs(x["elasticity"]))  # stable: ties keep table order
+    return entries[:n]

@@ -1,6 +1,9 @@
 """Sensitivity table (issue 4, item 5): T1* derivatives against implicit differentiation of
 000 eqs. 26-27 written out here and against finite differences; exact scaling laws;
-t_sep and dE_max(inf) derivatives against central differences at T = (10, -10, 0) N m."""
+t_sep and dE_max(inf) derivatives against central differences at T = (10, -10, 0) N m.
+Thruster table: F, tilt and lever-arm derivatives against central differences of
+recovery_margins at perturbed thrusters, and against the chain rule through the torque
+table at the same torque; top_sensitivities ordering."""
 
 import json
 import math
@@ -13,10 +16,15 @@ from scipy.optimize import brentq
 
 import flatspin_jax as fs
 from flatspin_jax.sensitivity import (
+    THRUSTER_METRICS,
+    THRUSTER_PARAMETERS,
     critical_torque_of,
     format_sensitivity_table,
     sensitivity_table,
+    thruster_sensitivity_table,
+    top_sensitivities,
 )
+from flatspin_jax.torque import Thruster, cone_basis
 
 OMEGA0 = 5.0 * 2.0 * math.pi / 60.0
 TORQUE = (10.0, -10.0, 0.0)
@@ -132,3 +140,124 @@ def test_table_is_json_and_margins_are_consistent(table):
     block = text.split("t_sep =")[1].split("\n\n")[0].splitlines()[2:]
     el = [abs(float(line.split()[3])) for line in block if line.split()[3] != "nan"]
     assert el == sorted(el, reverse=True)
+
+
+# -- thruster parameters ---------------------------------------------------------------------
+
+# Lever arm r [m] with r . T = 0, so r x F d gives T = (10, -10, 0) N m exactly at tilt 0
+# with d = unit(T x r) (perpendicular to r) and F = |T| / |r| [N].
+LEVER = np.array([0.3, 0.3, 1.0])
+NOMINAL = np.cross(np.array(TORQUE), LEVER)
+FORCE = math.hypot(*TORQUE) / np.linalg.norm(LEVER)
+TILT = (0.03, -0.02)  # [rad], off the tilt = 0 branch of tilted_direction
+
+
+def _thruster(force=FORCE, position=LEVER):
+    return Thruster(position, force, NOMINAL)
+
+
+@pytest.fixture(scope="module")
+def thruster_table0(paper_craft):
+    return thruster_sensitivity_table(paper_craft, OMEGA0, _thruster())
+
+
+@pytest.fixture(scope="module")
+def thruster_table1(paper_craft):
+    return thruster_sensitivity_table(paper_craft, OMEGA0, _thruster(), TILT)
+
+
+def test_thruster_torque_is_the_table_torque(thruster_table0):
+    np.testing.assert_allclose(thruster_table0["_thruster"]["torque"], TORQUE, atol=1e-12)
+    v = thruster_table0["_values"]
+    assert v["tilt_a"] == 0.0 and v["F"] == pytest.approx(FORCE)
+    assert set(thruster_table0) >= set(THRUSTER_METRICS) and "T1_star" not in thruster_table0
+
+
+def test_thruster_derivatives_vs_central_differences(paper_craft, thruster_table1):
+    # Central differences of recovery_margins at perturbed thrusters (F, r) and tilts;
+    # steps 1e-4 relative (1e-4 rad for the tilts): truncation ~h^2, adaptive-step noise
+    # ~rtol/h = 1e-6 relative.
+    w0 = fs.flat_spin(spin_rad_s=OMEGA0)
+    r_norm = float(np.linalg.norm(LEVER))
+    steps = {"F": 1e-4 * FORCE, "tilt_a": 1e-4, "tilt_b": 1e-4,
+             "r_x": 1e-4 * r_norm, "r_y": 1e-4 * r_norm, "r_z": 1e-4 * r_norm}
+    scale = {"F": FORCE, "tilt_a": 1.0, "tilt_b": 1.0, "r_x": r_norm, "r_y": r_norm,
+             "r_z": r_norm}
+
+    def metrics(p, s):
+        force, tilt, pos = FORCE, np.array(TILT), LEVER.copy()
+        if p == "F":
+            force += s
+        elif p.startswith("tilt"):
+            tilt[int(p == "tilt_b")] += s
+        else:
+            pos["xyz".index(p[-1])] += s
+        T = _thruster(force, pos).torque(jnp.asarray(tilt))
+        r = fs.design.recovery_margins(paper_craft, w0, T)
+        return np.array([float(r.metrics.t_sep), float(r.metrics.dE_max_final),
+                         float(r.fast_margin), float(r.w1_first_min)])
+
+    deg = math.pi / 180.0
+    for p, h in steps.items():
+        fd = (metrics(p, h) - metrics(p, -h)) / (2 * h)
+        if p.startswith("tilt"):
+            fd = fd * deg  # the table's tilt derivatives are per degree
+            h_scale = deg
+        else:
+            h_scale = 1.0
+        for k, metric in enumerate(THRUSTER_METRICS):
+            ad = thruster_table1[metric][p]["derivative"]
+            y = thruster_table1["_values"][metric]
+            assert abs(ad - fd[k]) <= 1e-4 * max(abs(fd[k]), abs(y) * h_scale / scale[p]), \
+                (metric, p, ad, fd[k])
+
+
+def test_thruster_derivatives_are_the_chain_rule_of_the_torque_table(table, thruster_table0):
+    # d y / d q = (dT/dq) . (dy/dT) with dT/dq of T = r x F d(tilt) at tilt 0, where
+    # d(tilt) = n + a e1 + b e2 + O(tilt^2): dT/da = F r x e1, dT/db = F r x e2,
+    # dT/dF = T / F, dT/dr_i = e_i x F n.
+    n = NOMINAL / np.linalg.norm(NOMINAL)
+    e1, e2 = (np.asarray(e) for e in cone_basis(jnp.asarray(n)))
+    deg = math.pi / 180.0
+    dT = {"F": np.array(TORQUE) / FORCE,
+          "tilt_a": FORCE * np.cross(LEVER, e1) * deg, "tilt_b": FORCE * np.cross(LEVER, e2) * deg,
+          **{f"r_{c}": np.cross(np.eye(3)[i], FORCE * n) for i, c in enumerate("xyz")}}
+    for metric in THRUSTER_METRICS:
+        grad_T = np.array([table[metric][c]["derivative"] for c in ("T1", "T2", "T3")])
+        row = thruster_table0[metric]
+        scale = abs(table["_values"][metric]) / math.hypot(*TORQUE)  # |y| per unit |T|
+        for p, v in dT.items():
+            assert row[p]["derivative"] == pytest.approx(
+                float(v @ grad_T), rel=1e-7, abs=1e-9 * scale), (metric, p)
+        for p in ("A", "B", "C", "Omega0"):  # the torque is fixed: same partials
+            assert row[p]["derivative"] == pytest.approx(table[metric][p]["derivative"],
+                                                         rel=1e-7), (metric, p)
+        # T is linear in F: the F elasticity is the |T| elasticity
+        assert row["F"]["elasticity"] == pytest.approx(
+            table[metric]["magnitude"]["elasticity"], rel=1e-7)
+
+
+def test_thruster_table_json_format_and_top_sensitivities(table, thruster_table1):
+    s = json.dumps(thruster_table1)
+    assert "tilt_a" in s and "r_z" in s
+    text = format_sensitivity_table(thruster_table1)
+    assert "T1_star" not in text and "(dy/d deg) / y for tilt_a" in text
+    assert "tilt_b" in text.split("fast_margin =")[1]
+    # the torque table keeps its own legend
+    assert format_sensitivity_table(table).startswith("Elasticities: d ln y / d ln x for A")
+
+    for tab in (table, thruster_table1):
+        every = [abs(d["elasticity"]) for m, rows in tab.items() if not m.startswith("_")
+                 for d in rows.values() if math.isfinite(d["elasticity"])]
+        top = top_sensitivities(tab, n=5)
+        el = [abs(e["elasticity"]) for e in top]
+        assert len(top) == 5 and el == sorted(el, reverse=True)
+        assert el[0] == max(every) and el[-1] >= sorted(every, reverse=True)[4]
+        e = top[0]
+        assert tab[e["metric"]][e["parameter"]]["derivative"] == e["derivative"]
+        assert e["units"] == f"{tab['_units'][e['metric']]}/{tab['_units'][e['parameter']]}"
+        assert e["parameter"] in e["text"] and e["units"] in e["text"]
+        assert len(top_sensitivities(tab, n=10_000)) == len(every)
+    assert {e["parameter"] for e in top_sensitivities(thruster_table1, 100)} <= \
+        set(THRUSTER_PARAMETERS)
+    assert top_sensitivities(table, n=0) == []

@@ -17,13 +17,16 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-__all__ = ["AdamRun", "projected_adam"]
+from ..simulate import SolverOptions
+
+__all__ = ["AdamRun", "projected_adam", "FORWARD", "forward_grad"]
 
 
 class AdamRun(NamedTuple):
@@ -93,3 +96,37 @@ def projected_adam(
             break
     return AdamRun(x=np.asarray(x), value=np.asarray(val), converged=converged, steps=n,
                    history=np.asarray(history))
+
+
+#: Solver options for the searches' gradients: forward mode through the solve (see
+#: :func:`forward_grad`).
+FORWARD = SolverOptions(adjoint=diffrax.ForwardMode())
+
+
+def forward_grad(fun):
+    """``fun(x, data) -> scalar`` with its reverse-mode gradient in x (p,) computed by
+    forward mode (p tangents through one solve, ``FORWARD`` solver options).
+
+    Why: projected Adam takes ``jax.grad``; the direction searches have p = 1 or 2
+    parameters, where forward mode is far cheaper than the checkpointed reverse mode
+    (measured at 8 lanes, 16 N m, loaded 2-core machine: 0.21 s against 0.89 s per
+    gradient batch; compilation 12 s against 33 s). ``data`` (a pytree of float arrays,
+    e.g. one lane's |T| and box) gets a zero cotangent. ``fun`` must solve with
+    ``options=FORWARD`` (the checkpointed adjoint does not support forward mode).
+    """
+
+    @jax.custom_vjp
+    def f(x, data):
+        return fun(x, data)
+
+    def fwd(x, data):
+        basis = jnp.eye(x.shape[0], dtype=x.dtype)
+        vals, ders = jax.vmap(lambda v: jax.jvp(lambda y: fun(y, data), (x,), (v,)))(basis)
+        return vals[0], (ders, data)
+
+    def bwd(res, ct):
+        ders, data = res
+        return ct * ders, jax.tree_util.tree_map(jnp.zeros_like, data)
+
+    f.defvjp(fwd, bwd)
+    return f

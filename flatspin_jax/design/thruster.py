@@ -1,0 +1,341 @@
+"""Thruster direction search: the continuous-burn thrust direction (and optionally the
+mounting point on a face) that recovers fast with the least residual dE_max(inf).
+
+Formulation. A thruster at r [m] pushing with F [N] along d gives T = r x F d [N m]
+(:class:`~flatspin_jax.torque.Thruster`). Its direction is the tilt (a, b) [deg] from the
+nominal direction, d = :func:`~flatspin_jax.torque.tilted_direction`, restricted to the
+mounting cone |(a, b)| <= c (a disk, projection :func:`~flatspin_jax.torque.project_to_cone`);
+with a :class:`~flatspin_jax.torque.Face` the in-plane offset uv [m] of the thruster on the
+face is searched too (a box, projection :meth:`Face.project`). The problem is
+
+    minimise dE_max(inf)(x)   subject to   fast_margin(x) > 0   (a fast recovery),
+
+with ``fast_margin`` of :func:`~flatspin_jax.design.margins.recovery_margins` (the least
+w1' before the separatrix crossing [rad/s^2]; > 0 exactly for a fast recovery and
+continuous across the fast/slow boundary).
+
+Constraint handling: an *exact (L1) penalty with a buffer*,
+
+    L(x) = dE_max(inf)/dE_ref + mu * max(0, delta - fast_margin) / m_ref,
+
+m_ref = |T(0)|/A (the scale of w1'), delta = 0.05 m_ref, mu = 10, dE_ref = the best fast
+grid value. Why this and not an augmented Lagrangian: in 2-D the fast set is a region, not
+a union of intervals, so it cannot be projected onto as in the 1-D residual search; an L1
+penalty is exact (the penalised minimiser is the constrained one once mu exceeds the
+Lagrange multiplier, no outer loop of mu or multiplier updates, hence one batched Adam
+run), and when the constraint is active the minimiser sits on fast_margin = delta > 0,
+strictly inside the fast set, so the small oscillation of Adam about it stays fast. On the
+paper craft the constraint is inactive at the optimum (the least residual lies well inside
+the fast zone, as in 001 Table 2), where the penalty is identically zero.
+
+Method: an ``n_grid`` x ``n_grid`` grid over the cone (points outside dropped) classified
+and evaluated in one vmapped batch; projected Adam (``_adam.py``, all starts in one jitted
+batch, tilt in deg, face offsets rescaled so that the face spans the same numeric range as
+the cone) from the ``n_starts`` best fast grid points, picked greedily with the grid
+neighbours of every chosen point excluded so the starts spread over different basins.
+Convergence: every start moves less than ``tol_deg`` in one step (max norm), or
+``max_steps``. The answer is the best *fast* end point of the refined starts, or the best
+fast grid point if none is better: never worse than the grid, always a fast recovery.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..body import Spacecraft
+from ..classify import FAST_RECOVERY, MOTION_NAMES, motion_code
+from ..simulate import dynamic_scalar
+from ..torque import Face, Thruster, project_to_cone
+from ._adam import FORWARD, forward_grad, projected_adam
+from .margins import recovery_margins
+
+__all__ = ["ThrusterResult", "thruster_search", "cone_landscape"]
+
+_PENALTY_MU = 10.0  # L1 penalty weight on the relative margin deficit
+_PENALTY_BUFFER = 0.05  # delta / m_ref: the penalised optimum keeps this fast margin
+
+
+class ThrusterResult(NamedTuple):
+    """Outcome of :func:`thruster_search` (angles in deg, lengths in m, torque in N m,
+    dE in N m, times in s, margin in rad/s^2).
+
+    ``tilt_deg`` (a, b) from the nominal direction; ``direction`` the unit thrust
+    direction, ``position`` the thruster position (on ``face`` when searched, ``uv_m`` its
+    in-plane offset, else None); ``converged``/``steps`` of the Adam run; ``starts_deg`` /
+    ``finals_deg`` / ``finals_dE`` the refined starts (tilts) and their end points (dE NaN
+    when an end point is not a fast recovery); ``grid_best_dE`` the best fast grid value.
+    """
+
+    tilt_deg: tuple[float, float]
+    direction: tuple[float, float, float]
+    position: tuple[float, float, float]
+    torque: tuple[float, float, float]
+    dE_max_final: float
+    t_sep: float
+    motion: str
+    fast_margin: float
+    converged: bool
+    steps: int
+    starts_deg: list[tuple[float, float]]
+    finals_deg: list[tuple[float, float]]
+    finals_dE: list[float]
+    uv_m: tuple[float, float] | None
+    grid_best_dE: float
+
+
+# -- shared with burn.py: validation, the cone grid, starts and the face parameterisation --
+
+
+def check_inputs(craft, omega0, thruster, face, t_end):
+    """Validate the common search inputs; returns omega0 as a (3,) array [rad/s]."""
+    if not isinstance(craft, Spacecraft):
+        raise ValueError(f"craft must be a Spacecraft, got {type(craft).__name__}")
+    if not isinstance(thruster, Thruster):
+        raise ValueError(f"thruster must be a Thruster, got {type(thruster).__name__}")
+    if face is not None and not isinstance(face, Face):
+        raise ValueError(f"face must be a Face or None, got {type(face).__name__}")
+    w0 = jnp.asarray(omega0, dtype=jnp.result_type(float))
+    if w0.shape != (3,) or not bool(jnp.all(jnp.isfinite(w0))):
+        raise ValueError(f"omega0 needs 3 finite components [rad/s], got {np.asarray(w0)}")
+    if not (isinstance(t_end, (int, float)) and math.isfinite(t_end) and t_end > 0):
+        raise ValueError(f"t_end must be a positive number [s], got {t_end!r}")
+    return w0
+
+
+def check_count(name, value, minimum):
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= minimum):
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def cone_deg(thruster: Thruster) -> float:
+    """Mounting cone half-angle [deg]."""
+    return float(np.rad2deg(float(thruster.cone_half_angle)))
+
+
+def cone_grid(half_angle_deg: float, n: int) -> np.ndarray:
+    """The points (a, b) [deg] of an n x n grid over [-c, c]^2 inside the disk |.| <= c."""
+    g = np.linspace(-half_angle_deg, half_angle_deg, n)
+    a, b = np.meshgrid(g, g, indexing="ij")
+    pts = np.stack([a.ravel(), b.ravel()], axis=1)
+    return pts[np.hypot(pts[:, 0], pts[:, 1]) <= half_angle_deg * (1 + 1e-12)]
+
+
+def pick_starts(points: np.ndarray, values: np.ndarray, n: int, spacing: float) -> list[int]:
+    """Indices of up to ``n`` best (least, finite) ``values``, greedily skipping the grid
+    neighbours (within 1.5 ``spacing``) of points already picked, then filling up."""
+    order = [int(i) for i in np.argsort(values) if np.isfinite(values[i])]
+    chosen: list[int] = []
+    for i in order:
+        if len(chosen) == n:
+            break
+        if all(np.max(np.abs(points[i] - points[j])) > 1.5 * spacing for j in chosen):
+            chosen.append(i)
+    for i in order:
+        if len(chosen) == n:
+            break
+        if i not in chosen:
+            chosen.append(i)
+    return chosen
+
+
+class Placement(eqx.Module):
+    """Search variables x = (a, b[, u', v']): tilt in deg and, with a face, the offset uv
+    [m] rescaled by ``scale`` [m per unit] so the face spans [-ref, ref] like the cone."""
+
+    thruster: Thruster
+    face: Face | None
+    scale: jax.Array
+    cone: jax.Array  # half-angle [deg]
+    start_uv: jax.Array  # [m], the face offset used on the grid
+
+    def __init__(self, thruster, face):
+        c = cone_deg(thruster)
+        ref = c if c > 0 else 10.0
+        self.thruster, self.face = thruster, face
+        self.cone = jnp.asarray(c)
+        if face is None:
+            self.scale = jnp.zeros(2)
+            self.start_uv = jnp.zeros(2)
+        else:
+            self.scale = face.half_size / ref
+            # The grid sits at the thruster's own position projected onto the face.
+            i = "xyz".index(face.axis[1])
+            inplane = jnp.asarray([thruster.position[k] for k in range(3) if k != i])
+            self.start_uv = face.project(inplane - face.center)
+
+    @property
+    def dim(self) -> int:
+        return 2 if self.face is None else 4
+
+    def x_of(self, tilt_deg, uv):
+        """Search vector for a tilt [deg] and face offset [m] (numpy, row-wise)."""
+        tilt_deg = np.atleast_2d(tilt_deg)
+        if self.face is None:
+            return tilt_deg
+        s = np.asarray(self.scale)
+        xuv = np.where(s > 0, np.asarray(uv) / np.where(s > 0, s, 1.0), 0.0)
+        return np.concatenate([tilt_deg, np.broadcast_to(xuv, (len(tilt_deg), 2))], axis=1)
+
+    def uv(self, x):
+        return None if self.face is None else x[2:4] * self.scale
+
+    def position(self, x):
+        return self.thruster.position if self.face is None else self.face.position(self.uv(x))
+
+    def torque(self, x):
+        """T = r x F d [N m] at the search vector x."""
+        return self.thruster.torque(jnp.deg2rad(x[:2]), self.position(x))
+
+    def project(self, x):
+        tilt = project_to_cone(x[:2], self.cone)
+        if self.face is None:
+            return tilt
+        s = self.scale
+        uv = self.face.project(x[2:4] * s)
+        return jnp.concatenate([tilt, jnp.where(s > 0, uv / jnp.where(s > 0, s, 1.0), 0.0)])
+
+
+# -- evaluation -----------------------------------------------------------------------------
+
+
+@eqx.filter_jit
+def _evaluate(craft, omega0, placement, xs, t_end):
+    """Vmapped margins and metrics at the search vectors xs (N, p)."""
+
+    def one(x):
+        T = placement.torque(x)
+        m = recovery_margins(craft, omega0, T, t_end=t_end)
+        return dict(dE=m.metrics.dE_max_final, code=motion_code(m.metrics),
+                    margin=m.fast_margin, t_sep=m.metrics.t_sep, torque=T)
+
+    return jax.vmap(one)(xs)
+
+
+def _evaluate_padded(craft, omega0, placement, xs, t_end, size):
+    """:func:`_evaluate` on xs padded to ``size`` rows (reuses the grid's compilation)."""
+    xs = np.asarray(xs, float)
+    pad = np.concatenate([xs, np.repeat(xs[:1], max(size - len(xs), 0), axis=0)])
+    out = _evaluate(craft, omega0, placement, jnp.asarray(pad), dynamic_scalar(t_end))
+    return {k: np.asarray(v)[: len(xs)] for k, v in out.items()}
+
+
+def cone_landscape(craft: Spacecraft, omega0, thruster: Thruster, *, n: int = 21,
+                   t_end: float = 200.0) -> dict:
+    """dE_max(inf) [N m] and the motion class over an n x n grid of tilts (a, b) [deg] in
+    [-c, c]^2 (c the cone half-angle), for the figure (:func:`plots.plot_cone_landscape`).
+
+    Returns tilt_a_deg (n,), tilt_b_deg (n,), and (n, n) arrays indexed [i, j] at
+    (tilt_a_deg[i], tilt_b_deg[j]): dE_max_final [N m] (NaN outside the cone or without a
+    recovery), motion (classify codes, -1 outside the cone), fast_margin [rad/s^2],
+    inside (bool); plus cone_half_angle_deg, torque_nominal [N m] and t_end [s].
+    """
+    w0 = check_inputs(craft, omega0, thruster, None, t_end)
+    check_count("n", n, 2)
+    c = cone_deg(thruster)
+    g = np.linspace(-c, c, n)
+    a, b = np.meshgrid(g, g, indexing="ij")
+    xs = np.stack([a.ravel(), b.ravel()], axis=1)
+    inside = (np.hypot(a, b) <= c * (1 + 1e-12))
+    out = _evaluate_padded(craft, w0, Placement(thruster, None), xs, t_end, len(xs))
+    dE = np.where(inside, out["dE"].reshape(n, n), np.nan)
+    code = np.where(inside, out["code"].reshape(n, n), -1)
+    return dict(tilt_a_deg=g, tilt_b_deg=g, dE_max_final=dE, motion=code, inside=inside,
+                fast_margin=np.where(inside, out["margin"].reshape(n, n), np.nan),
+                cone_half_angle_deg=c, torque_nominal=np.asarray(thruster.torque()),
+                t_end=float(t_end))
+
+
+def thruster_search(
+    craft: Spacecraft,
+    omega0,
+    thruster: Thruster,
+    *,
+    face: Face | None = None,
+    n_grid: int = 11,
+    n_starts: int = 4,
+    t_end: float = 200.0,
+    max_steps: int = 100,
+    tol_deg: float = 1e-3,
+    learning_rate: float = 1.0,
+    progress: bool = False,
+) -> ThrusterResult:
+    """Least dE_max(inf) [N m] over the thrust tilt (a, b) [deg] within the mounting cone
+    (and the offset on ``face`` when given) subject to a fast recovery (module docstring).
+
+    ``omega0`` [rad/s] the initial state, ``t_end`` [s] the horizon of each recovery;
+    ``learning_rate`` [deg] the first Adam step (decaying by 0.96 per step); ``tol_deg``
+    the per-step movement below which a start counts as converged. Raises ValueError on
+    invalid inputs or when no grid point recovers fast.
+    """
+    w0 = check_inputs(craft, omega0, thruster, face, t_end)
+    check_count("n_grid", n_grid, 2)
+    check_count("n_starts", n_starts, 1)
+    check_count("max_steps", max_steps, 1)
+    if not (tol_deg > 0 and learning_rate > 0):
+        raise ValueError(f"need tol_deg > 0 and learning_rate > 0, got {tol_deg!r}, "
+                         f"{learning_rate!r}")
+    place = Placement(thruster, face)
+    c = cone_deg(thruster)
+    pts = cone_grid(c, n_grid)
+    xs = place.x_of(pts, place.start_uv)
+    grid = _evaluate_padded(craft, w0, place, xs, t_end, len(xs))
+    fast = (grid["code"] == FAST_RECOVERY) & np.isfinite(grid["dE"])
+    if not np.any(fast):
+        raise ValueError(f"no fast recovery on the {n_grid} x {n_grid} grid over the "
+                         f"{c:g} deg cone; a stronger thruster or another nominal direction "
+                         "is needed")
+    dE_grid = np.where(fast, grid["dE"], np.inf)
+    ig = int(np.argmin(dE_grid))
+    spacing = 2 * c / (n_grid - 1)
+    starts = pick_starts(pts, dE_grid, n_starts, spacing)
+    x0 = xs[starts]
+
+    dE_ref = float(dE_grid[ig])
+    m_ref = float(jnp.linalg.norm(thruster.torque(position=place.position(jnp.asarray(xs[0])))
+                                  )) / float(craft.A)
+    delta = _PENALTY_BUFFER * m_ref
+
+    # Forward-mode gradient (2-4 parameters: cheaper than reverse, _adam.forward_grad).
+    @forward_grad
+    def loss(x, _lane):
+        m = recovery_margins(craft, w0, place.torque(x), t_end=t_end, options=FORWARD)
+        deficit = jnp.maximum(0.0, delta - m.fast_margin)
+        return m.metrics.dE_max_final / dE_ref + _PENALTY_MU * deficit / m_ref
+
+    run = projected_adam(loss, x0, lambda x, _lane: place.project(x), None,
+                         learning_rate=learning_rate, max_steps=max_steps, tol=tol_deg,
+                         progress=progress, label="x", unit="(deg)")
+    fin = _evaluate_padded(craft, w0, place, run.x, t_end, len(xs))
+    fin_fast = (fin["code"] == FAST_RECOVERY) & np.isfinite(fin["dE"])
+    dE_fin = np.where(fin_fast, fin["dE"], np.inf)
+    j = int(np.argmin(dE_fin))
+    if dE_fin[j] <= dE_grid[ig]:
+        x_best, rec = run.x[j], {k: v[j] for k, v in fin.items()}
+    else:  # the refinement never beat the grid: keep the grid point
+        x_best, rec = xs[ig], {k: v[ig] for k, v in grid.items()}
+    xb = jnp.asarray(x_best)
+    uv = place.uv(xb)
+    return ThrusterResult(
+        tilt_deg=(float(x_best[0]), float(x_best[1])),
+        direction=tuple(float(v) for v in thruster.direction(jnp.deg2rad(xb[:2]))),
+        position=tuple(float(v) for v in place.position(xb)),
+        torque=tuple(float(v) for v in rec["torque"]),
+        dE_max_final=float(rec["dE"]),
+        t_sep=float(rec["t_sep"]),
+        motion=MOTION_NAMES[int(rec["code"])],
+        fast_margin=float(rec["margin"]),
+        converged=bool(run.converged),
+        steps=int(run.steps),
+        starts_deg=[(float(x[0]), float(x[1])) for x in x0],
+        finals_deg=[(float(x[0]), float(x[1])) for x in run.x],
+        finals_dE=[float(v) if f else math.nan for v, f in zip(fin["dE"], fin_fast,
+                                                                 strict=True)],
+        uv_m=None if uv is None else (float(uv[0]), float(uv[1])),
+        grid_best_dE=float(dE_grid[ig]),
+    )

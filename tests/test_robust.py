@@ -1,0 +1,172 @@
+"""Robust direction search over inertia uncertainty and nutation phase, checked against
+scans computed here with the project's own metrics (recovery_metrics + motion_code) on
+the same samples."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import flatspin_jax as fs
+from flatspin_jax.body import h_squared, nutation_angle_z
+from flatspin_jax.classify import FAST_RECOVERY
+from flatspin_jax.design.robust import robust_objective, robust_search, uncertainty_samples
+
+W0 = fs.flat_spin(spin_rpm=5.0)
+MAG = 16.0
+CHUNK = 64
+
+
+@pytest.fixture(scope="module")
+def samples(paper_craft):
+    H0 = float(jnp.sqrt(h_squared(paper_craft, W0)))
+    return uncertainty_samples(paper_craft, 4, spread=0.02, nutation_deg=0.5, seed=0, H0=H0)
+
+
+@pytest.fixture(scope="module")
+def results(paper_craft, samples):
+    return {mode: robust_search(paper_craft, W0, MAG, samples=samples, mode=mode, n_alpha=31)
+            for mode in ("expected", "worst")}
+
+
+@pytest.fixture(scope="module")
+def scan(paper_craft, samples):
+    """alpha [deg] -> (dE (5, k) [N m], fast (5, k)): row 0 nominal, rows 1-4 the samples."""
+    I = np.concatenate([np.asarray(paper_craft.inertia)[None], samples.inertia])
+    w = np.concatenate([np.asarray(W0)[None], samples.omega0])
+
+    @jax.jit
+    def batch(i, w0, a):
+        def one(i, w0, a):
+            r = fs.recovery_metrics(fs.Spacecraft(i[0], i[1], i[2]), w0,
+                                    fs.polar_torque(MAG, jnp.deg2rad(a)))
+            return r.dE_max_final, fs.motion_code(r) == FAST_RECOVERY
+        return jax.vmap(one)(i, w0, a)
+
+    def run(alphas):
+        alphas = np.asarray(alphas, float)
+        k = len(alphas)
+        ii = np.repeat(I, k, axis=0)
+        ww = np.repeat(w, k, axis=0)
+        aa = np.tile(alphas, len(I))
+        pad = -len(aa) % CHUNK  # one compiled batch size
+        ii = np.concatenate([ii, np.repeat(ii[:1], pad, 0)])
+        ww = np.concatenate([ww, np.repeat(ww[:1], pad, 0)])
+        aa = np.concatenate([aa, np.full(pad, aa[0])])
+        out = [batch(*(jnp.asarray(v[s:s + CHUNK]) for v in (ii, ww, aa)))
+               for s in range(0, len(aa), CHUNK)]
+        dE, fast = (np.concatenate([np.asarray(o[j]) for o in out])[:len(I) * k]
+                    .reshape(len(I), k) for j in range(2))
+        return dE, fast
+
+    return run
+
+
+def _objective(dE, fast, mode):
+    """Mode objective over the samples, inf unless fast nominally and in every sample."""
+    v = np.mean(dE[1:], axis=0) if mode == "expected" else np.max(dE[1:], axis=0)
+    return np.where(np.all(fast, axis=0), v, np.inf)
+
+
+@pytest.fixture(scope="module")
+def brute(scan):
+    """Per mode, the best feasible (alpha [deg], value): 2-deg scan, then 0.1 deg around."""
+    coarse = np.arange(-90.0, 0.0001, 2.0)
+    dE, fast = scan(coarse)
+    centres = {m: coarse[int(np.argmin(_objective(dE, fast, m)))] for m in ("expected", "worst")}
+    offs = np.arange(-2.0, 2.0001, 0.1)
+    fine = np.concatenate([centres["expected"] + offs, centres["worst"] + offs])
+    dE, fast = scan(fine)
+    out = {}
+    for j, m in enumerate(("expected", "worst")):
+        sl = slice(j * len(offs), (j + 1) * len(offs))
+        v = _objective(dE[:, sl], fast[:, sl], m)
+        i = int(np.argmin(v))
+        assert np.isfinite(v[i]) and 0 < i < len(offs) - 1
+        out[m] = (fine[sl][i], v[i])
+    nominal = np.where(fast[0], dE[0], np.inf)
+    out["nominal_at_scan"] = (fine, nominal)
+    return out
+
+
+def test_samples_respect_bounds_and_state(paper_craft, samples):
+    nominal = np.asarray(paper_craft.inertia)
+    assert samples.inertia.shape == (4, 3) and samples.omega0.shape == (4, 3)
+    rel = samples.inertia / nominal - 1.0
+    assert np.all(np.abs(rel) <= 0.02 + 1e-15)
+    A, B, C = samples.inertia.T
+    assert np.all((A < B) & (B < C) & (C <= A + B))
+    assert np.all((samples.phase >= 0) & (samples.phase < 2 * math.pi))
+    for i in range(4):
+        c = fs.Spacecraft(*samples.inertia[i])
+        H = float(jnp.sqrt(h_squared(c, samples.omega0[i])))
+        assert H == pytest.approx(samples.H0, rel=1e-12)
+        # the instantaneous nutation never exceeds nu_MAX (000 Table 1)
+        assert float(nutation_angle_z(c, samples.omega0[i])) <= math.radians(0.5) + 1e-9
+
+
+def test_samples_reject_invalid_inertias():
+    # near-degenerate crafts: +-10 % often breaks A < B (first) or C <= A + B (second)
+    for craft in (fs.Spacecraft(200.0, 210.0, 400.0), fs.Spacecraft(200.0, 300.0, 490.0)):
+        s = uncertainty_samples(craft, 32, spread=0.1, nutation_deg=0.0, seed=1)
+        A, B, C = s.inertia.T
+        assert np.all((A < B) & (B < C) & (C <= A + B))
+        assert np.all(np.abs(s.inertia / np.asarray(craft.inertia) - 1) <= 0.1 + 1e-15)
+        np.testing.assert_allclose(s.omega0[:, :2], 0.0, atol=1e-15)  # nu = 0: flat spins
+    with pytest.raises(ValueError, match="spread"):
+        uncertainty_samples(fs.Spacecraft(200.0, 300.0, 400.0), 4, spread=1.5)
+
+
+@pytest.mark.parametrize("mode", ["expected", "worst"])
+def test_robust_optimum_matches_scan(results, brute, mode):
+    r = results[mode]
+    a_scan, v_scan = brute[mode]
+    assert r.mode == mode
+    assert abs(r.robust.alpha_deg - a_scan) <= 0.25, (r.robust.alpha_deg, a_scan)
+    value = r.robust.dE_expected if mode == "expected" else r.robust.dE_worst
+    assert value == pytest.approx(v_scan, rel=0.01)
+    assert value <= v_scan * (1 + 1e-3)
+    assert r.robust.fast_fraction == 1.0 and r.robust.motion_nominal == "fast_recovery"
+
+
+def test_nominal_optimum_and_cross_losses(results):
+    tol = 1e-3  # N m: Adam's final scatter
+    for mode, r in results.items():
+        # the nominal optimum is residual_search's: -alpha = 50.80 deg, 1.1251 N m
+        assert -r.nominal.alpha_deg == pytest.approx(50.8, abs=0.25)
+        assert r.nominal.dE_nominal == pytest.approx(1.1251, rel=0.01)
+        assert r.cross_loss["robust_design_nominal"] >= -tol
+        own = "nominal_design_expected" if mode == "expected" else "nominal_design_worst"
+        assert r.nominal.fast_fraction == 1.0  # so the nominal design is robust-feasible
+        assert r.cross_loss[own] >= -tol
+        # measured with these samples: the uncertainty moves the optimum by ~4 deg and
+        # costs the nominal design a lot
+        assert r.cross_loss[own] > 0.1
+    curves = results["expected"].curves
+    assert curves["samples_dE"].shape == (4, 31)
+
+
+def test_zero_spread_robust_equals_nominal(paper_craft):
+    r = robust_search(paper_craft, W0, MAG, mode="worst", n_samples=1, spread=0.0,
+                      nutation_deg=0.0, n_alpha=31)
+    assert r.robust.alpha_deg == pytest.approx(r.nominal.alpha_deg, abs=1e-3)
+    assert r.robust.dE_worst == pytest.approx(r.nominal.dE_nominal, rel=1e-6)
+    for v in r.cross_loss.values():
+        assert abs(v) < 1e-4
+
+
+def test_objective_is_general_and_validates(paper_craft, samples):
+    # a thruster-like parameterisation: x = (T1, T2) [N m]
+    x = jnp.asarray([10.12, -12.39])
+    v = robust_objective(samples, lambda x: jnp.concatenate([x, jnp.zeros(1)]), x,
+                         mode="worst")
+    assert v.dE.shape == (4,)
+    assert float(v.objective) == pytest.approx(float(jnp.max(v.dE)))
+    with pytest.raises(ValueError, match="mode"):
+        robust_objective(samples, lambda x: x, x, mode="median")
+    with pytest.raises(ValueError, match="magnitude"):
+        robust_search(paper_craft, W0, -1.0)
+    with pytest.raises(ValueError, match="mode"):
+        robust_search(paper_craft, W0, MAG, mode="mean")
