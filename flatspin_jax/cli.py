@@ -2,6 +2,12 @@
 
 Subcommands
 -----------
+``design``    the main job: thruster firing direction, burn, propellant, robustness,
+              sensitivities and figures for a spacecraft in a flat spin
+``optimize``  torque direction searches: residual (least dE_max(inf) at |T|), min-torque,
+              pareto (|T| against dE_max(inf) and t_sep)
+``sensitivity`` normalised elasticities of T1*, t_sep, dE_max(inf) and the margins
+``reproduce`` every table and figure of both papers, with a published-vs-computed report
 ``critical``  critical minor-axis torque T1* of a flat spin or nutated state (000 eqs. 25-27)
 ``simulate``  one recovery under a constant body-fixed torque: events, class, dE_max(inf)
 ``demo``      the papers' craft at 5 rpm: T1*, then the recoveries of 001 Table 1, figures
@@ -76,17 +82,65 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("optimize", help="torque direction search (residual or min-torque)")
     p.add_argument("--magnitude", type=_finite_float, default=16.0, metavar="M",
                    help="|T| [N m] for --objective residual (default 16)")
-    p.add_argument("--objective", choices=["residual", "min-torque"], default="residual",
+    p.add_argument("--objective", choices=["residual", "min-torque", "pareto"],
+                   default="residual",
                    help="residual: least dE_max(inf) at |T| = M with a fast recovery; "
-                        "min-torque: smallest |T| with a fast recovery (default residual)")
+                        "min-torque: smallest |T| with a fast recovery; pareto: the front "
+                        "of |T| against dE_max(inf) and t_sep (default residual)")
     _add_body_args(p)
-    p.add_argument("--plot", metavar="FILE", help="draw the recovery at the optimum (PNG)")
+    p.add_argument("--plot", metavar="FILE",
+                   help="draw the recovery at the optimum, or the front for pareto (PNG)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    p = sub.add_parser("design", help="thruster-direction design (the main job): direction, "
+                                      "burn, propellant, robustness, sensitivities, figures")
+    p.add_argument("--config", metavar="FILE",
+                   help="JSON object with any of the fields below (flags override it)")
+    p.add_argument("--inertia", nargs=3, type=_finite_float, metavar=("A", "B", "C"),
+                   help="principal inertias A < B < C [kg m^2] (default 200 300 400)")
+    p.add_argument("--spin-rpm", type=_finite_float, metavar="S",
+                   help="flat spin about +z [rpm] (default 5; negative: about -z)")
+    p.add_argument("--position", nargs=3, type=_finite_float, metavar=("X", "Y", "Z"),
+                   help="thruster position r in the body frame [m] (default 0 0 0.8)")
+    p.add_argument("--force", type=_finite_float, metavar="F",
+                   help="thrust [N] (default 20)")
+    p.add_argument("--direction", nargs=3, type=_finite_float, metavar=("DX", "DY", "DZ"),
+                   help="nominal firing direction, the axis of the mounting cone "
+                        "(default -0.7071 -0.7071 0)")
+    p.add_argument("--cone", type=_finite_float, metavar="DEG",
+                   help="mounting cone half-angle [deg] (default 30)")
+    p.add_argument("--isp", type=_finite_float, metavar="S",
+                   help="specific impulse [s] (default 220)")
+    p.add_argument("--nu-max", type=_finite_float, metavar="DEG",
+                   help="bound on the nutation left after the cut-off [deg] (default 5)")
+    p.add_argument("--t-end", type=_finite_float, metavar="S", help="horizon [s] (default 200)")
+    p.add_argument("--samples", type=int, metavar="N",
+                   help="robustness samples of inertia and nutation phase (default 8)")
+    p.add_argument("--spread", type=_finite_float, metavar="X",
+                   help="relative inertia uncertainty per axis (default 0.05 = +-5 %%)")
+    p.add_argument("--no-pareto", action="store_true", help="skip the Pareto front")
+    p.add_argument("--out", default="flatspin_design", metavar="DIR",
+                   help="folder for the figures and design.json (default ./flatspin_design)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of the report")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
     p = sub.add_parser("sensitivity", help="normalized elasticities of T1*, t_sep, dE_max(inf)")
     p.add_argument("--torque", nargs="+", type=_finite_float, default=[10.0, -10.0, 0.0],
                    metavar="T", help="T1 T2 [T3] [N m] (default 10 -10 0)")
     _add_body_args(p)
+
+    p = sub.add_parser("reproduce", help="regenerate every table and figure of both papers "
+                                         "and a report of published vs computed numbers")
+    p.add_argument("--paper", choices=["000", "001", "beyond", "all"], default="all",
+                   help="000, 001, the pictures beyond the papers, or all (default all)")
+    p.add_argument("--out", default="flatspin_reproduce", metavar="DIR",
+                   help="folder for the figures, report.md and report.json "
+                        "(default ./flatspin_reproduce)")
+    p.add_argument("--quick", action="store_true",
+                   help="small grids and short horizons (a smoke run, about a minute)")
+    p.add_argument("--only", nargs="+", metavar="ID",
+                   help="build only these items (e.g. 000-fig11 001-table2)")
+    p.add_argument("--json", action="store_true", help="print the report JSON")
 
     p = sub.add_parser("demo", help="the papers' example: T1*, 001 Table 1 recoveries, figures")
     _add_body_args(p)
@@ -371,6 +425,28 @@ def cmd_optimize(args) -> int:
                  f"  dE_max(inf)        {r.dE_max_final:.4f} N m",
                  f"  t_sep              {r.t_sep:.3f} s   ({r.motion})",
                  f"  converged          {r.converged} after {r.steps} steps"]
+    elif args.objective == "pareto":
+        from .design.pareto import pareto_front
+
+        pf = pareto_front(craft, omega0, progress=verbose)
+        payload = {"objective": "pareto", **pf.to_json()}
+        lines = [f"Pareto front of the equatorial torque ({label}): the least dE_max(inf) "
+                 "and the earliest t_sep at each |T|, fast recoveries only",
+                 "  |T| [N m]   alpha [deg]   dE_max(inf) [N m]   t_sep [s]"]
+        lines += ["  {:9.3f}   {:11.3f}   {:17.4f}   {:9.3f}".format(
+            p["magnitude"], p["alpha_deg"], p["dE_max_final"], p["t_sep"])
+            for p in payload["front"]]
+        lines += ["  earliest separatrix crossing:",
+                  "  |T| [N m]   alpha [deg]   t_sep [s]   dE_max(inf) [N m]"]
+        lines += ["  {:9.3f}   {:11.3f}   {:9.3f}   {:17.4f}".format(
+            p["magnitude"], p["alpha_deg"], p["t_sep"], p["dE_max_final"])
+            for p in payload["front_t_sep"]]
+        if args.plot:
+            import matplotlib.pyplot as plt
+
+            from .plots import plot_pareto
+
+            plt.close(plot_pareto(pf, path=args.plot))
     else:
         r = min_torque_search(craft, omega0, progress=verbose)
         payload = {"objective": "min-torque", "magnitude": r.magnitude,
@@ -385,13 +461,14 @@ def cmd_optimize(args) -> int:
                  f"  dE_max(inf)        {r.dE_max_final:.4f} N m"]
     payload["elapsed_s"] = round(time.perf_counter() - t0, 2)
     lines.append(f"  elapsed            {payload['elapsed_s']:.1f} s (compile included)")
-    if args.plot:
+    if args.plot and args.objective != "pareto":
         import jax.numpy as jnp
 
         p, _, traj = simulate_report(craft, omega0, jnp.asarray(payload["torque"]),
                                      DEFAULT_T_END)
         _plot(traj, craft, p, args.plot, "Optimum ({}): T = ({:.3f}, {:.3f}, {:.3f}) N m".format(
             args.objective, *payload["torque"]))
+    if args.plot:
         payload["plot"] = args.plot
         lines.append(f"  figure             {args.plot}")
     _emit(args, payload, lines)
@@ -412,6 +489,66 @@ def cmd_sensitivity(args) -> int:
     _emit(args, {"torque": [float(t) for t in torque], "table": table},
           [f"Sensitivities at T = ({float(torque[0]):g}, {float(torque[1]):g}, "
            f"{float(torque[2]):g}) N m ({label})", format_sensitivity_table(table)])
+    return 0
+
+
+# -- design (the main job) ---------------------------------------------------------------
+
+_DESIGN_FLAGS = {"inertia": "inertia", "spin_rpm": "spin_rpm", "position": "position_m",
+                 "force": "force_n", "direction": "nominal_direction", "cone": "cone_deg",
+                 "isp": "isp_s", "nu_max": "nu_max_deg", "t_end": "t_end_s",
+                 "samples": "robust_samples", "spread": "robust_spread"}
+
+
+def cmd_design(args) -> int:
+    from .design_job import DesignConfig, design_lines, run_design
+
+    overrides = {field: getattr(args, flag) for flag, field in _DESIGN_FLAGS.items()
+                 if getattr(args, flag) is not None}
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
+    if args.no_pareto:
+        overrides["pareto"] = False
+    try:
+        if args.config:
+            cfg = DesignConfig.from_file(args.config, **overrides)
+        else:
+            cfg = DesignConfig(**overrides)
+        from .body import Spacecraft
+        from .torque import Thruster
+
+        Spacecraft(*cfg.inertia)
+        Thruster(cfg.position_m, cfg.force_n, cfg.nominal_direction,
+                 cone_half_angle_deg=cfg.cone_deg, isp=cfg.isp_s)
+    except (OSError, ValueError, TypeError) as err:
+        raise CLIError(f"design: {err}") from None
+    report = run_design(cfg, args.out, progress=not (args.quiet or args.json))
+    _emit(args, report, design_lines(report))
+    return 0
+
+
+# -- reproduce ---------------------------------------------------------------------------
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce.report import run_reproduction
+
+    papers = ("000", "001", "beyond") if args.paper == "all" else (args.paper,)
+    r = run_reproduction(papers, args.out, quick=args.quick, progress=not args.json,
+                         only=set(args.only) if args.only else None)
+    if args.only and not r["items"]:
+        raise CLIError(f"--only: no item named {' '.join(args.only)}")
+    c = r["summary"]
+    lines = [f"Reproduced {len(r['items'])} items in {r['elapsed_s']:.0f} s: "
+             f"{c['ok']} numbers within the printed precision, {c['explained']} explained by "
+             f"ERRATA.md, {c['UNEXPLAINED']} unexplained, {c['computed']} computed only",
+             f"  report   {os.path.join(args.out, 'report.md')}",
+             f"  numbers  {os.path.join(args.out, 'report.json')}"]
+    for it in r["items"]:
+        for n in it["numbers"]:
+            if n["status"] == "UNEXPLAINED":
+                lines.append(f"  UNEXPLAINED {it['id']}: {n['label']} published {n['published']}"
+                             f", computed {n['computed']}")
+    _emit(args, r, lines)
     return 0
 
 
@@ -579,13 +716,13 @@ def main(argv=None) -> int:
             print(__version__)
             return 0
         if args.command is None:
-            raise CLIError("choose a subcommand: critical, simulate, zones, optimize, "
-                           "sensitivity or demo "
-                           "(see flatspin -h)")
+            raise CLIError("choose a subcommand: design, reproduce, critical, simulate, "
+                           "zones, optimize, sensitivity or demo (see flatspin -h)")
         _setup_jax()
         return {"critical": cmd_critical, "simulate": cmd_simulate, "demo": cmd_demo,
                 "optimize": cmd_optimize, "sensitivity": cmd_sensitivity,
-                "zones": cmd_zones}[
+                "zones": cmd_zones, "design": cmd_design,
+                "reproduce": cmd_reproduce}[
             args.command](args)
     except CLIError as err:
         print(f"flatspin: error: {err}", file=sys.stderr)

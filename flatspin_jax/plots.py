@@ -421,3 +421,437 @@ def plot_inertia_triangle(result: dict, *, path=None, levels=(0.25, 0.5, 0.75, 1
     return fig
 
 __all__ += ["plot_polar_sweep", "plot_phase_sweep", "plot_inertia_triangle"]
+
+
+def plot_design_trajectory(times, omegas, dE_max, nu_coast_deg, events: dict, *, t_off=None,
+                           nu_max_deg=None, dE_max_final=None, path=None, title=None):
+    """The recommended recovery (``flatspin design``): body rates [rad/s], dE_max [N m] and
+    the nutation the free motion would keep if the thruster were cut at t [deg], against
+    time [s], with the events, the cut-off t_off and the bound nu_max. The thruster is on
+    until t_off and off after it (flat lines of dE_max and nu)."""
+    plt = _agg()
+    times, omegas = np.asarray(times), np.asarray(omegas)
+    fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True,
+                             gridspec_kw={"height_ratios": [3, 2, 2]})
+    names = ("$\\omega_1$ (minor axis x)", "$\\omega_2$", "$\\omega_3$ (major axis z)")
+    for j, col in enumerate(("#1f77b4", "#ff7f0e", "#2ca02c")):
+        axes[0].plot(times, omegas[:, j], color=col, lw=0.8, label=names[j])
+    axes[0].axhline(0.0, color="0.6", lw=0.5)
+    axes[0].set_ylabel("body rates [rad/s]")
+    axes[1].plot(times, dE_max, color="#1f4e9c", lw=0.8, label="$\\Delta E_{max}(t)$")
+    if dE_max_final is not None and math.isfinite(dE_max_final):
+        axes[1].axhline(dE_max_final, color="k", ls=":", lw=1.0,
+                        label=f"$\\Delta E_{{max}}(\\infty)$ = {dE_max_final:.4g} N m "
+                              "(thruster kept on)")
+    axes[1].set_ylabel("$\\Delta E_{max} = H^2/2A - E$ [N m]")
+    axes[1].set_ylim(bottom=0.0)
+    axes[2].plot(times, nu_coast_deg, color="#7f3f98", lw=0.9,
+                 label="final nutation if cut off at $t$")
+    if nu_max_deg is not None:
+        axes[2].axhline(nu_max_deg, color="#d62728", ls=":", lw=1.0,
+                        label=f"bound $\\nu_{{max}}$ = {nu_max_deg:g} deg")
+    axes[2].set_ylabel("nutation about x [deg]")
+    axes[2].set_yscale("log")
+    axes[2].set_xlabel("time $t$ [s]")
+    marks = [(events.get("t_sep"), "separatrix crossing", "#d62728", "--")]
+    if t_off is not None:
+        marks.append((t_off, "thruster cut-off $t_{off}$", "k", "-"))
+    for ax in axes:
+        for t, label, col, ls in marks:
+            if t is not None and math.isfinite(t):
+                ax.axvline(t, color=col, ls=ls, lw=0.9,
+                           label=f"{label} at {t:.2f} s" if ax is axes[0] else None)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7)
+    fig.suptitle(title or "Recommended recovery: thruster on until $t_{off}$, free motion after")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def _energy_curves(inertia, levels, n=181):
+    """Curves of constant normalised energy e = sum h_i^2 / (2 I_i) on the unit momentum
+    sphere |h| = 1, as lists of (m, 3) arrays, one list per level."""
+    plt = _agg()
+    th = np.linspace(0.0, np.pi, n)
+    ph = np.linspace(-np.pi, np.pi, 2 * n)
+    TH, PH = np.meshgrid(th, ph, indexing="ij")
+    hx, hy, hz = np.sin(TH) * np.cos(PH), np.sin(TH) * np.sin(PH), np.cos(TH)
+    A, B, C = inertia
+    e = hx**2 / (2 * A) + hy**2 / (2 * B) + hz**2 / (2 * C)
+    fig = plt.figure()
+    cs = plt.contour(PH, TH, e, levels=sorted(levels))
+    out = []
+    for segs in cs.allsegs:
+        curves = []
+        for seg in segs:
+            if len(seg) < 2:
+                continue
+            p, t = seg[:, 0], seg[:, 1]
+            curves.append(np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], 1))
+        out.append(curves)
+    plt.close(fig)
+    return out
+
+
+def _sphere_axes(ax, title=None):
+    u, v = np.mgrid[0:2 * np.pi:60j, 0:np.pi:30j]
+    ax.plot_surface(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.92",
+                    alpha=0.25, linewidth=0, zorder=0)
+    for k, name in enumerate(("x (minor)", "y", "z (major)")):
+        e = np.zeros(3)
+        e[k] = 1.25
+        ax.plot(*np.stack([-e, e], axis=1), color="0.5", lw=0.6)
+        ax.text(*(1.32 * e / 1.25), name, fontsize=8)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlim(-1.1, 1.1)
+    ax.set_ylim(-1.1, 1.1)
+    ax.set_zlim(-1.1, 1.1)
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=10)
+
+
+def plot_momentum_sphere(inertia, omegas=None, *, times=None, t_sep=None, n_levels=9,
+                         path=None, title=None, view=(22.0, 35.0), upto=None, ax=None):
+    """The angular-momentum sphere (000 Fig. 1): the body-frame direction h = H/|H| on the
+    unit sphere, curves of constant normalised energy e = sum h_i^2/(2 I_i) (polhodes of
+    the torque-free motion; grey about z, blue about x), the separatrices e = 1/(2B)
+    (red, through +-y), and, when ``omegas`` (n, 3) [rad/s] is given, the recovery
+    trajectory h(t) (purple before the separatrix crossing ``t_sep`` [s], blue after),
+    drawn up to sample ``upto``. ``inertia`` = (A, B, C) [kg m^2]."""
+    plt = _agg()
+    A, B, C = (float(v) for v in inertia)
+    e_lo, e_sep, e_hi = 1 / (2 * C), 1 / (2 * B), 1 / (2 * A)
+    about_z = list(np.linspace(e_lo, e_sep, n_levels // 2 + 2)[1:-1])
+    about_x = list(np.linspace(e_sep, e_hi, n_levels // 2 + 2)[1:-1])
+    own = ax is None
+    if own:
+        fig = plt.figure(figsize=(7, 7))
+        ax = fig.add_subplot(projection="3d")
+    else:
+        fig = ax.figure
+    _sphere_axes(ax, title)
+    for levels, col, lw in ((about_z, "0.55", 0.7), (about_x, MOTION_COLORS["slow_recovery"],
+                                                      0.8), ([e_sep], "#d62728", 1.4)):
+        for curves in _energy_curves((A, B, C), levels):
+            for c in curves:
+                ax.plot(c[:, 0], c[:, 1], c[:, 2], color=col, lw=lw)
+    ax.plot([], [], color="0.55", lw=0.7, label="constant energy, motion about z")
+    ax.plot([], [], color=MOTION_COLORS["slow_recovery"], lw=0.8,
+            label="constant energy, motion about x")
+    ax.plot([], [], color="#d62728", lw=1.4, label="separatrix $E = H^2/2B$")
+    if omegas is not None:
+        w = np.asarray(omegas)
+        h = w * np.array([A, B, C])
+        h = h / np.linalg.norm(h, axis=1, keepdims=True)
+        k = len(h) if upto is None else int(upto)
+        t = np.arange(len(h)) if times is None else np.asarray(times)
+        before = t <= (t_sep if t_sep is not None and math.isfinite(t_sep) else np.inf)
+        sel_b = np.arange(len(h)) < k
+        hb = h[before & sel_b]
+        ha = h[~before & sel_b]
+        if len(hb):
+            ax.plot(hb[:, 0], hb[:, 1], hb[:, 2], color="#7f3f98", lw=1.2,
+                    label="recovery, before the crossing")
+        if len(ha):
+            ax.plot(ha[:, 0], ha[:, 1], ha[:, 2], color=MOTION_COLORS["fast_recovery"],
+                    lw=1.2, label="recovery, after the crossing")
+        ax.scatter(*h[0], color="k", s=25, label="start (flat spin)")
+        if k > 0:
+            ax.scatter(*h[k - 1], color="#d62728" if k < len(h) else "#1f4e9c", s=20)
+    ax.view_init(*view)
+    if own:
+        ax.legend(loc="lower left", fontsize=7)
+        fig.tight_layout()
+        if path is not None:
+            fig.savefig(path, dpi=120)
+    return fig
+
+
+def plot_inertial_attitude(att, *, t_sep=None, t_off=None, path=None, title=None):
+    """Spin axis and angular momentum in inertial space during a recovery (000 Fig. 9,
+    computed): on the inertial unit sphere, the tip of the body x axis (minor, the
+    intended spin axis) and H/|H|; beside it, the angle
+    between x and H (nutation about x) and between z and H (about z) [deg] against time
+    [s]. ``att`` is an :class:`~flatspin_jax.attitude.AttitudeTrajectory`. The z-axis
+    tip is left out of the sphere (it mirrors the x axis) but its angle to H is plotted."""
+    plt = _agg()
+    ts = np.asarray(att.ts)
+    x, z, H = np.asarray(att.x_axis), np.asarray(att.z_axis), np.asarray(att.H_inertial)
+    h = H / np.linalg.norm(H, axis=1, keepdims=True)
+    fig = plt.figure(figsize=(12, 5.5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    _sphere_axes(ax, "inertial frame (its axes = the body axes at t = 0)")
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    # The x-axis tip coloured by time: from circling the equator (x perpendicular to H in
+    # the flat spin) to spiralling in toward H (spin about x).
+    seg = np.stack([x[:-1], x[1:]], axis=1)
+    lc = Line3DCollection(seg, cmap="viridis", linewidths=0.8)
+    lc.set_array(ts[:-1])
+    ax.add_collection(lc)
+    ax.plot(*h.T, color="#d62728", lw=2.0, label="$H/|H|$ (inertial momentum direction)")
+    ax.plot([], [], color="#3b528b", lw=0.8, label="tip of the body x axis (colour: time)")
+    ax.scatter(*h[0], color="#d62728", s=20)
+    ax.view_init(20, 40)
+    ax.legend(loc="lower left", fontsize=7)
+    cb = fig.colorbar(lc, ax=ax, shrink=0.6, pad=0.02)
+    cb.set_label("time $t$ [s]")
+    ax2 = fig.add_subplot(1, 2, 2)
+    ang_x = np.degrees(np.arccos(np.clip(np.sum(x * h, 1), -1, 1)))
+    ang_z = np.degrees(np.arccos(np.clip(np.sum(z * h, 1), -1, 1)))
+    drift = np.degrees(np.arccos(np.clip(h @ h[0], -1, 1)))
+    ax2.plot(ts, ang_x, color=MOTION_COLORS["fast_recovery"], lw=0.9,
+             label="angle (x, H): nutation about x")
+    ax2.plot(ts, ang_z, color="#2ca02c", lw=0.9, label="angle (z, H): nutation about z")
+    ax2.plot(ts, drift, color="k", lw=1.2, ls="--", label="angle (H(t), H(0)): H turns")
+    for t, lab, col in ((t_sep, "separatrix crossing", "#d62728"),
+                        (t_off, "thruster cut-off", "k")):
+        if t is not None and math.isfinite(t):
+            ax2.axvline(t, color=col, lw=0.9, ls=":", label=f"{lab} at {t:.1f} s")
+    ax2.set_xlabel("time $t$ [s]")
+    ax2.set_ylabel("angle [deg]")
+    ax2.set_ylim(0, 180)
+    ax2.set_yticks(range(0, 181, 30))
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=7, loc="center right")
+    fig.suptitle(title or "Recovery seen from inertial space")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def plot_cone_landscape(landscape: dict, *, optimum_tilt_deg=None, path=None, title=None):
+    """dE_max(inf) [N m] over the thruster's mounting cone (tilts a, b [deg]) from
+    :func:`flatspin_jax.design.thruster.cone_landscape`: cells coloured on a log scale (with
+    contour lines) on the fast recoveries, the slow and no-recovery cells in
+    :data:`MOTION_COLORS`, the
+    cone boundary, the nominal direction and (``optimum_tilt_deg``) the optimum marked.
+    Returns the figure; saves a PNG when ``path`` is given.
+    """
+    plt = _agg()
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    a = np.asarray(landscape["tilt_a_deg"], float)
+    b = np.asarray(landscape["tilt_b_deg"], float)
+    dE = np.asarray(landscape["dE_max_final"], float)
+    code = np.asarray(landscape["motion"])
+    c = float(landscape["cone_half_angle_deg"])
+    fast = code == 1
+    fig, ax = plt.subplots(figsize=(7.4, 6.2))
+    # Arrays are indexed [a, b]: transpose so that a runs along x.
+    dE_fast = np.where(fast, dE, np.nan)
+    if np.any(np.isfinite(dE_fast)):
+        from matplotlib.colors import LogNorm
+
+        # Cells, not filled contours: contourf leaves blank half-cells along the fast/slow
+        # boundary; a log scale shows the valley of the optimum.
+        pos = dE_fast[np.isfinite(dE_fast) & (dE_fast > 0)]
+        norm = LogNorm(vmin=max(float(pos.min()), 1e-3), vmax=float(pos.max()))
+        pm = ax.pcolormesh(a, b, dE_fast.T, cmap="viridis_r", norm=norm, shading="nearest",
+                           rasterized=True)
+        levels = np.geomspace(norm.vmin, norm.vmax, 8)[1:-1]
+        ct = ax.contour(a, b, dE_fast.T, levels=levels, colors="0.25", linewidths=0.6)
+        ax.clabel(ct, fmt="%.3g", fontsize=7)
+        fig.colorbar(pm, ax=ax, label=r"$\Delta E_{max}(\infty)$ [N m] (fast recoveries)")
+    for name, k in (("slow_recovery", 2), ("no_recovery", 0)):
+        mask = np.where(code == k, 1.0, np.nan)
+        if np.any(np.isfinite(mask)):
+            ax.pcolormesh(a, b, mask.T, cmap=ListedColormap([MOTION_COLORS[name]]),
+                          shading="nearest", alpha=0.85, rasterized=True)
+    th = np.linspace(0, 2 * np.pi, 361)
+    ax.plot(c * np.cos(th), c * np.sin(th), "k-", lw=1.2)
+    ax.plot(0, 0, "k+", ms=12, mew=1.5, label="nominal direction")
+    if optimum_tilt_deg is not None:
+        oa, ob = (float(v) for v in optimum_tilt_deg)
+        ax.plot(oa, ob, marker="*", color="#d62728", ms=16, mec="k", ls="none",
+                label=f"optimum ({oa:.2f}, {ob:.2f}) deg")
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [Patch(color=MOTION_COLORS[n], label=n.replace("_", " "))
+                for n, k in (("slow_recovery", 2), ("no_recovery", 0)) if np.any(code == k)]
+    ax.legend(handles=handles, fontsize=8, loc="upper right")
+    ax.set_xlabel("in-plane tilt $a$ [deg] (along $e_1$)")
+    ax.set_ylabel("out-of-plane tilt $b$ [deg] (along $e_2$)")
+    ax.set_aspect("equal")
+    ax.set_xlim(a[0], a[-1])
+    ax.set_ylim(b[0], b[-1])
+    T0 = np.asarray(landscape.get("torque_nominal", [np.nan] * 3), float)
+    ax.set_title(title or f"thruster cone {c:g} deg, nominal T = ({T0[0]:.2f}, {T0[1]:.2f}, "
+                 f"{T0[2]:.2f}) N m, t_end = {landscape.get('t_end', float('nan')):g} s",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=130)
+    return fig
+
+
+# -- design fronts and robust designs (flatspin_jax.design.pareto / .robust) --------------
+
+
+def _field(result, name):
+    """A field of a result NamedTuple or of its ``to_json()`` dict."""
+    return result[name] if isinstance(result, dict) else getattr(result, name)
+
+
+def _floats(v):
+    return np.asarray([np.nan if x is None else x for x in np.ravel(v)], float).reshape(
+        np.shape(v))
+
+
+def plot_pareto(result, *, path=None, mark=None):
+    """Trade-offs of :func:`design.pareto.pareto_front`: |T| [N m] against dE_max(inf)
+    [N m] (left, log scale) and against t_sep [s] (right).
+
+    Per panel: the fast grid directions as faint dots (the design space), each magnitude's
+    optimum of that panel's objective (faint when dominated), the non-dominated front
+    highlighted and labelled with its alpha [deg]. ``mark`` (a front dict, or any dict with
+    magnitude, dE_max_final, t_sep) adds a star for a chosen design in both panels.
+    ``result`` is a ParetoResult or its ``to_json()``. Saves a PNG when ``path`` is given.
+    """
+    plt = _agg()
+    mags = _floats(_field(result, "magnitudes"))
+    g_alpha = _floats(_field(result, "grid_alpha_deg"))
+    g_code = np.asarray(_field(result, "grid_motion"), int)
+    fast = g_code == 1
+    colour = MOTION_COLORS["fast_recovery"]
+    panels = [
+        ("dE_max_final", "alpha_dE_deg", "on_front_dE", "grid_dE",
+         "$\\Delta E_{max}(\\infty)$ [N m]", "least residual $\\Delta E_{max}(\\infty)$"),
+        ("t_sep", "alpha_t_deg", "on_front_t", "grid_t_sep",
+         "separatrix crossing $t_{sep}$ [s]", "earliest crossing $t_{sep}$"),
+    ]
+    fig, axes = plt.subplots(1, 2, figsize=(12.5, 5.2))
+    for ax, (key, akey, fkey, gkey, ylabel, head) in zip(axes, panels, strict=True):
+        vals = _floats(_field(result, key))
+        alph = _floats(_field(result, akey))
+        on = np.asarray(_field(result, fkey), bool)
+        grid_v = _floats(_field(result, gkey))
+        M = np.broadcast_to(mags[:, None], grid_v.shape)
+        ax.scatter(M[fast], grid_v[fast], s=6, color="0.75", lw=0, zorder=1,
+                   label=f"fast grid directions ({len(g_alpha)} per |T|)")
+        off = ~on & np.isfinite(vals)
+        ax.scatter(mags[off], vals[off], s=36, color=colour, alpha=0.3, edgecolor="none",
+                   zorder=2, label="optimum per |T|, dominated")
+        ax.plot(mags[on], vals[on], "-", color=colour, lw=1.4, zorder=3)
+        ax.scatter(mags[on], vals[on], s=44, color=colour, edgecolor="k", lw=0.6, zorder=4,
+                   label="non-dominated front (fast recovery)")
+        for m, v, a in zip(mags[on], vals[on], alph[on], strict=True):
+            ax.annotate(f"{a:.1f}°", (m, v), xytext=(4, 5), textcoords="offset points",
+                        fontsize=7, color="0.25")
+        bad = ~np.isfinite(vals)
+        for m in mags[bad]:
+            ax.axvline(m, color=MOTION_COLORS["no_recovery"], ls=":", lw=1.0)
+        if np.any(bad):
+            ax.plot([], [], ":", color=MOTION_COLORS["no_recovery"],
+                    label="|T| without a fast direction")
+        if mark is not None:
+            ax.scatter([mark["magnitude"]], [mark[key]], marker="*", s=220, color="#d62728",
+                       edgecolor="k", lw=0.7, zorder=5,
+                       label=f"chosen: |T| = {mark['magnitude']:.2f} N m"
+                             + (f", $\\alpha$ = {mark['alpha_deg']:.2f}°"
+                                if "alpha_deg" in mark else ""))
+        if key == "dE_max_final":
+            ax.set_yscale("log")
+        ax.set_xlabel("torque magnitude |T| [N m]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{head} over $\\alpha$, fast recovery only\n(labels: optimal "
+                     "$\\alpha$, T = |T|(cos $\\alpha$, sin $\\alpha$, 0))", fontsize=10)
+        ax.grid(alpha=0.3, which="both", lw=0.5)
+        ax.legend(fontsize=7.5, loc="upper right")
+    s = _field(result, "settings")
+    A, B, C = s["inertia"]
+    w = s["omega0"]
+    rpm = math.sqrt(sum(x * x for x in w)) * 60.0 / (2.0 * math.pi)
+    fig.suptitle(f"Pareto fronts of the equatorial recovery torque; A, B, C = {A:g}, {B:g}, "
+                 f"{C:g} kg m$^2$, |$\\omega_0$| = {rpm:.3g} rpm, t$_{{end}}$ = "
+                 f"{s['t_end']:g} s", fontsize=11)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig
+
+
+def plot_robust(result, *, path=None):
+    """:func:`design.robust.robust_search`: dE_max(inf) [N m] against alpha [deg] for the
+    nominal craft, the sample mean and the sample max (each sample faint), the directions
+    outside the robust feasible set shaded, both optima marked (top); and the two designs
+    judged under nominal / expected / worst conditions with the cross-losses (bottom).
+    Saves a PNG when ``path`` is given."""
+    plt = _agg()
+    c = _field(result, "curves")
+    a = _floats(c["alpha_deg"])
+    feas = np.asarray(c["robust_fast"], bool)
+    nom_d, rob_d = _field(result, "nominal"), _field(result, "robust")
+    get = (lambda d, k: d[k]) if isinstance(nom_d, dict) else getattr
+    mode = _field(result, "mode")
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(9.5, 9.0), gridspec_kw={"height_ratios": [3, 2]})
+    for i, row in enumerate(_floats(c["samples_dE"])):
+        ax.plot(a, row, color="0.7", lw=0.7, label="each sample" if i == 0 else None)
+    styles = {"nominal": ("#1f4e9c", "-", "nominal craft, flat spin"),
+              "expected": ("#2ca02c", "-", "expected (sample mean)"),
+              "worst": ("#d62728", "-", "worst case (sample max)")}
+    for key, (col, ls, lab) in styles.items():
+        y = _floats(c[key])
+        ax.plot(a, np.where(feas | (key == "nominal"), y, np.nan), ls, color=col, lw=1.8,
+                label=lab)
+        if key != "nominal":
+            ax.plot(a, np.where(feas, np.nan, y), ":", color=col, lw=1.0)
+    # shade the alpha ranges outside the robust feasible set
+    edges = np.concatenate([[a[0]], 0.5 * (a[1:] + a[:-1]), [a[-1]]])
+    for i in np.flatnonzero(~feas):
+        ax.axvspan(edges[i], edges[i + 1], color="0.9", lw=0, zorder=0)
+    ax.axvspan(0, 0, color="0.9", label="not fast in every sample / nominally")
+    own = "dE_expected" if mode == "expected" else "dE_worst"
+    for d, mk, lab in ((nom_d, "o", "nominal optimum"), (rob_d, "*", f"robust optimum ({mode})")):
+        al = get(d, "alpha_deg")
+        ax.axvline(al, color="k", lw=0.7, ls="--")
+        ax.scatter([al], [get(d, "dE_nominal")], marker=mk, s=140 if mk == "*" else 60,
+                   color=styles["nominal"][0], edgecolor="k", zorder=5)
+        ax.scatter([al], [get(d, own)], marker=mk, s=140 if mk == "*" else 60,
+                   color=styles[mode][0], edgecolor="k", zorder=5,
+                   label=f"{lab}: $\\alpha$ = {al:.2f}° (on the nominal and {mode} "
+                         "curves)")
+    ax.set_yscale("log")
+    ax.set_xlabel("torque angle $\\alpha$ [deg] (T = |T| (cos $\\alpha$, sin $\\alpha$, 0))")
+    ax.set_ylabel("$\\Delta E_{max}(\\infty)$ [N m]")
+    s = _field(result, "samples")
+    ax.set_title(f"|T| = {_field(result, 'magnitude'):g} N m; {s['n']} samples: inertias "
+                 f"$\\pm${100 * s['spread']:g} %, nutation $\\nu$ = {s['nutation_deg']:g}° "
+                 f"at random phase (seed {s['seed']})", fontsize=10)
+    ax.grid(alpha=0.3, which="both", lw=0.5)
+    ax.legend(fontsize=7.5, loc="lower left", ncol=2)
+    # bottom: the two designs under the three conditions
+    conds = [("dE_nominal", "nominal"), ("dE_expected", "expected"), ("dE_worst", "worst")]
+    x = np.arange(len(conds))
+    for j, (d, lab, col) in enumerate(((nom_d, "nominal optimum", "#9ecae1"),
+                                       (rob_d, f"robust optimum ({mode})", "#08519c"))):
+        v = [get(d, k) for k, _ in conds]
+        bars = bx.bar(x + (j - 0.5) * 0.38, v, 0.38, color=col, edgecolor="k", lw=0.5,
+                      label=f"{lab}, $\\alpha$ = {get(d, 'alpha_deg'):.2f}°, fast in "
+                            f"{100 * get(d, 'fast_fraction'):.0f} % of samples")
+        for b, val in zip(bars, v, strict=True):
+            bx.annotate(f"{val:.3g}", (b.get_x() + b.get_width() / 2, val), ha="center",
+                        va="bottom", fontsize=8)
+    bx.set_xticks(x, [f"{n} conditions" for _, n in conds])
+    bx.set_ylabel("$\\Delta E_{max}(\\infty)$ [N m]")
+    cl = _field(result, "cross_loss")
+    bx.set_title("cross-losses: nominal design under uncertainty "
+                 f"+{cl['nominal_design_expected']:.3g} (expected), "
+                 f"+{cl['nominal_design_worst']:.3g} (worst) N m; robust design at nominal "
+                 f"+{cl['robust_design_nominal']:.3g} N m", fontsize=9)
+    bx.grid(alpha=0.3, axis="y")
+    bx.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig
+
+
+__all__ += ["plot_pareto", "plot_robust"]

@@ -1,0 +1,477 @@
+"""The thruster-design job behind ``flatspin design``: one call from a spacecraft and a
+thruster to a recommended firing direction, with the evidence an engineer needs to trust it.
+
+Steps (each reported, each with its figure or table):
+
+1. the critical torque T1* on the minor axis (000 eqs. 25-27), for scale;
+2. the recommended thruster direction: least residual dE_max(inf) with a fast recovery
+   over the mounting cone (design.thruster), and its recovery timeline (events.py);
+3. the burn for that direction: the earliest cut-off after which the free motion keeps
+   its nutation <= nu_max (design.burn), with the propellant it costs; beside it the
+   direction that needs the least propellant;
+4. robustness: the recommended direction under inertia uncertainty and an unknown initial
+   nutation phase (design.robust), beside the robust optimum and the cross-losses;
+5. the largest normalised sensitivities (sensitivity.py);
+6. the Pareto front |T| vs dE_max(inf) and t_sep (design.pareto) with this thruster marked.
+
+Figures go to the output folder; :func:`run_design` returns a JSON-ready dict.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["DesignConfig", "run_design", "design_lines"]
+
+
+@dataclass(frozen=True)
+class DesignConfig:
+    """Inputs of the design job, SI units. Defaults: the papers' spacecraft (A, B, C =
+    200, 300, 400 kg m^2) in a 5 rpm flat spin about +z, a 20 N thruster 0.8 m up the
+    major axis firing in the x-y plane (|T| = 16 N m, 001 Table 2's magnitude), a 30 deg
+    mounting cone around the direction that makes alpha = -45 deg, hydrazine Isp 220 s,
+    a 5 deg bound on the final nutation."""
+
+    inertia: tuple = (200.0, 300.0, 400.0)  # A < B < C [kg m^2]
+    spin_rpm: float = 5.0  # flat spin about +z [rpm]; negative: about -z
+    position_m: tuple = (0.0, 0.0, 0.8)  # thruster position r in the body frame [m]
+    force_n: float = 20.0  # thrust F [N]
+    nominal_direction: tuple = (-0.70710678, -0.70710678, 0.0)  # unit d0 (normalised)
+    cone_deg: float = 30.0  # mounting cone half-angle around d0 [deg]
+    isp_s: float = 220.0  # specific impulse [s]
+    nu_max_deg: float = 5.0  # bound on the nutation after cut-off [deg]
+    t_end_s: float = 200.0  # simulation horizon [s]
+    robust_spread: float = 0.05  # +- relative inertia uncertainty per axis
+    robust_samples: int = 8  # inertia / nutation-phase samples
+    robust_nutation_deg: float = 1.0  # initial nutation of the sampled states [deg]
+    seed: int = 0  # of the robustness samples
+    landscape_n: int = 21  # landscape grid per tilt axis
+    search_starts: int = 4  # Adam starts of the direction searches
+    search_steps: int = 100  # at most this many Adam steps per search
+    search_tol_deg: float = 0.01  # converged when no start moves more in one step [deg]
+    pareto: bool = True  # compute the Pareto front
+
+    @classmethod
+    def from_file(cls, path: str, **overrides) -> "DesignConfig":
+        """Read a JSON object whose keys are field names of this class."""
+        with open(path) as fh:
+            data = json.load(fh)
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: the config must be a JSON object")
+        unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
+        if unknown:
+            raise ValueError(f"{path}: unknown config keys {unknown}")
+        data.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+    def __post_init__(self):
+        def vec(name, n):
+            v = getattr(self, name)
+            if len(v) != n or not all(isinstance(x, (int, float)) and math.isfinite(x)
+                                      for x in v):
+                raise ValueError(f"{name} needs {n} finite numbers, got {v!r}")
+
+        vec("inertia", 3)
+        vec("position_m", 3)
+        vec("nominal_direction", 3)
+        for name, lo in (("force_n", 0.0), ("isp_s", 0.0), ("t_end_s", 0.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > lo):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if not (isinstance(self.spin_rpm, (int, float)) and math.isfinite(self.spin_rpm)
+                and self.spin_rpm != 0):
+            raise ValueError(f"spin_rpm must be a nonzero number [rpm], got {self.spin_rpm!r}")
+        if not 0 <= self.cone_deg < 90:
+            raise ValueError(f"cone_deg must be in [0, 90), got {self.cone_deg!r}")
+        if not 0 < self.nu_max_deg < 90:
+            raise ValueError(f"nu_max_deg must be in (0, 90), got {self.nu_max_deg!r}")
+        if not 0 <= self.robust_spread < 0.5:
+            raise ValueError(f"robust_spread must be in [0, 0.5), got {self.robust_spread!r}")
+        if not (isinstance(self.robust_samples, int) and self.robust_samples >= 1):
+            raise ValueError(f"robust_samples must be a positive integer, got "
+                             f"{self.robust_samples!r}")
+        for name in ("search_starts", "search_steps"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if not (isinstance(self.search_tol_deg, (int, float)) and self.search_tol_deg > 0):
+            raise ValueError(f"search_tol_deg must be positive, got {self.search_tol_deg!r}")
+        if not (isinstance(self.landscape_n, int) and 3 <= self.landscape_n <= 201):
+            raise ValueError(f"landscape_n must be an integer in [3, 201], got "
+                             f"{self.landscape_n!r}")
+
+
+def _f(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _vec(v):
+    return [float(x) for x in np.asarray(v)]
+
+
+class _Log:
+    def __init__(self, progress):
+        self.progress = progress
+        self.t0 = time.perf_counter()
+
+    def __call__(self, msg):
+        if self.progress:
+            print(f"[{time.perf_counter() - self.t0:6.1f} s] {msg}", flush=True)
+
+
+def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dict:
+    """Run the design job (module docstring) and write its figures to ``out_dir``."""
+    import jax
+    import jax.numpy as jnp
+    import matplotlib.pyplot as plt
+
+    from . import plots
+    from .analytic.minor_axis import critical_torque
+    from .body import Spacecraft, coast_nutation_angle
+    from .classify import motion_name
+    from .design.burn import burn_metrics, burn_search, burn_trajectory
+    from .design.thruster import cone_landscape, thruster_search
+    from .events import recovery_metrics
+    from .sensitivity import thruster_sensitivity_table, top_sensitivities
+    from .states import flat_spin
+    from .torque import Thruster
+
+    log = _Log(progress)
+    os.makedirs(out_dir, exist_ok=True)
+    craft = Spacecraft(*cfg.inertia)
+    omega0 = flat_spin(spin_rpm=abs(cfg.spin_rpm), axis=1 if cfg.spin_rpm > 0 else -1)
+    thruster = Thruster(cfg.position_m, cfg.force_n, cfg.nominal_direction,
+                        cone_half_angle_deg=cfg.cone_deg, isp=cfg.isp_s)
+    nu_max = math.radians(cfg.nu_max_deg)
+    figures = {}
+    report = {"config": dataclasses.asdict(cfg), "out": out_dir, "figures": figures}
+
+    t_star, u_star = critical_torque(craft, omega0)
+    T0 = thruster.torque()
+    report["critical"] = {"T1_star": _f(t_star), "u_star_deg": _f(jnp.degrees(u_star)),
+                          "thruster_torque_magnitude_max": _f(
+                              cfg.force_n * np.linalg.norm(cfg.position_m))}
+    report["nominal"] = {"direction": _vec(thruster.direction()), "torque": _vec(T0)}
+    log(f"T1* = {float(t_star):.3f} N m; nominal thruster torque |T| = "
+        f"{float(jnp.linalg.norm(T0)):.3f} N m")
+
+    # 2. the recommended direction: least dE_max(inf) with a fast recovery.
+    log("thruster direction: least residual dE_max(inf) with a fast recovery ...")
+    best = thruster_search(craft, omega0, thruster, t_end=cfg.t_end_s, progress=progress,
+                           n_starts=cfg.search_starts, max_steps=cfg.search_steps,
+                           tol_deg=cfg.search_tol_deg)
+    T = jnp.asarray(best.torque)
+    m = recovery_metrics(craft, omega0, T, t_end=cfg.t_end_s)
+    rec = {
+        "tilt_deg": list(best.tilt_deg), "direction": list(best.direction),
+        "position_m": list(best.position), "torque": list(best.torque),
+        "torque_magnitude": _f(jnp.linalg.norm(T)),
+        "alpha_deg": _f(jnp.degrees(jnp.arctan2(T[1], T[0]))),
+        "elevation_deg": _f(jnp.degrees(jnp.arctan2(T[2], jnp.hypot(T[0], T[1])))),
+        "motion": motion_name(m), "dE_max_final": _f(m.dE_max_final),
+        "events": {k: _f(getattr(m, k)) for k in
+                   ("t_first_min_w1", "w1_first_min", "t_sep", "w1_at_sep", "t_w3_zero",
+                    "t_w2_zero", "t_s")},
+        "converged": bool(best.converged), "steps": int(best.steps),
+    }
+    report["recommended"] = rec
+    log(f"recommended tilt {best.tilt_deg[0]:+.2f}, {best.tilt_deg[1]:+.2f} deg: "
+        f"dE_max(inf) = {rec['dE_max_final']:.4f} N m, t_sep = {rec['events']['t_sep']:.2f} s")
+
+    # 3. its burn, and the least-propellant direction.
+    bm = burn_metrics(craft, omega0, T, nu_max=nu_max, t_end=cfg.t_end_s)
+    found = bool(bm.found)
+    t_off = float(bm.t_off) if found else None
+    rec["burn"] = {
+        "nu_max_deg": cfg.nu_max_deg, "found": found, "t_off": _f(bm.t_off) if found else None,
+        "propellant_kg": _f(thruster.propellant(bm.t_off)) if found else None,
+        "nu_final_deg": _f(jnp.degrees(bm.nu_final)) if found else None,
+        "sep_margin": _f(bm.sep_margin) if found else None,
+        "spin_rate_x_rpm": _f(bm.w1_at_off * 30 / math.pi) if found else None,
+    }
+    log("least-propellant direction with final nutation <= "
+        f"{cfg.nu_max_deg:g} deg ...")
+    lean = burn_search(craft, omega0, thruster, nu_max_deg=cfg.nu_max_deg, t_end=cfg.t_end_s,
+                       progress=progress, n_starts=cfg.search_starts,
+                       max_steps=min(cfg.search_steps, 60), tol_deg=cfg.search_tol_deg)
+    report["least_propellant"] = {k: (list(v) if isinstance(v, tuple) else v)
+                                  for k, v in lean._asdict().items()}
+
+    # Trajectory with the burn cut at t_off (free motion after it) for the figure.
+    t_plot = cfg.t_end_s if t_off is None else min(cfg.t_end_s, 1.5 * t_off)
+    tr = burn_trajectory(craft, omega0, T, t_off if t_off is not None else cfg.t_end_s,
+                         t_end=t_plot)
+    ts, ys = np.asarray(tr["times"]), np.asarray(tr["omegas"])
+    from .body import delta_E_max
+
+    dE = np.asarray(delta_E_max(craft, jnp.asarray(ys)))
+    nu_coast = np.degrees(np.asarray(jax.vmap(lambda y: coast_nutation_angle(craft, y))(
+        jnp.asarray(ys))))
+    fig = plots.plot_design_trajectory(ts, ys, dE, nu_coast, rec["events"], t_off=t_off,
+                                       nu_max_deg=cfg.nu_max_deg,
+                                       dE_max_final=rec["dE_max_final"],
+                                       path=os.path.join(out_dir, "trajectory.png"))
+    plt.close(fig)
+    figures["trajectory"] = os.path.join(out_dir, "trajectory.png")
+
+    # Objective landscape over the cone with the optimum.
+    log(f"objective landscape over the cone ({cfg.landscape_n}^2 directions) ...")
+    land = cone_landscape(craft, omega0, thruster, n=cfg.landscape_n, t_end=cfg.t_end_s)
+    fig = plots.plot_cone_landscape(land, optimum_tilt_deg=best.tilt_deg,
+                                    path=os.path.join(out_dir, "landscape.png"))
+    plt.close(fig)
+    figures["landscape"] = os.path.join(out_dir, "landscape.png")
+
+    # 4. robustness.
+    report["robust"] = _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures)
+
+    # 5. sensitivities at the recommended direction.
+    log("sensitivities (forward-mode Jacobian) ...")
+    Omega0 = abs(cfg.spin_rpm) * math.pi / 30
+    table = thruster_sensitivity_table(craft, Omega0, thruster,
+                                       jnp.deg2rad(jnp.asarray(best.tilt_deg)))
+    report["sensitivity"] = table
+    report["top_sensitivities"] = top_sensitivities(table, n=6)
+
+    # 6. Pareto front.
+    if cfg.pareto:
+        from .design.pareto import pareto_front
+
+        log("Pareto front |T| vs dE_max(inf) and t_sep ...")
+        pf = pareto_front(craft, omega0, t_end=cfg.t_end_s, progress=progress)
+        report["pareto"] = pf.to_json()
+        fig = plots.plot_pareto(pf, mark={"magnitude": rec["torque_magnitude"],
+                                          "dE_max_final": rec["dE_max_final"],
+                                          "t_sep": rec["events"]["t_sep"]},
+                                path=os.path.join(out_dir, "pareto.png"))
+        plt.close(fig)
+        figures["pareto"] = os.path.join(out_dir, "pareto.png")
+    report["elapsed_s"] = round(time.perf_counter() - log.t0, 1)
+    with open(os.path.join(out_dir, "design.json"), "w") as fh:
+        json.dump(_clean(report), fh, indent=1, allow_nan=False)
+    return _clean(report)
+
+
+def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
+    """The recommended tilt under inertia uncertainty and an unknown nutation phase, and
+    the robust tilt, with the cross-losses. Robust tilt: the largest fraction of samples
+    with a fast recovery that any direction in the cone reaches (all of them when
+    possible), and among those directions the least expected dE_max(inf) (mean over the
+    samples).
+
+    The robust tilt: the in-cone points of a coarse grid are judged in one vmapped batch
+    (every sample of every point), then the best feasible point is polished by a compass
+    search (the 8 neighbours at a step that halves from 2 deg to 0.02 deg, one batch per
+    round, feasible improvements only). Derivative-free on purpose: the all-samples-fast
+    constraint has no smooth margin per sample that is cheap enough here, and the objective
+    has kinks where a sample changes class.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from .classify import motion_name
+    from .design.robust import robust_objective, uncertainty_samples
+    from .design.thruster import cone_grid
+    from .events import recovery_metrics
+    from .states import flat_spin
+
+    log(f"robustness: {cfg.robust_samples} samples, inertia +-{100 * cfg.robust_spread:g} %, "
+        f"nutation {cfg.robust_nutation_deg:g} deg at random phase ...")
+    H0 = float(jnp.linalg.norm(craft.inertia * flat_spin(spin_rpm=abs(cfg.spin_rpm))))
+    samples = uncertainty_samples(craft, cfg.robust_samples, spread=cfg.robust_spread,
+                                  nutation_deg=cfg.robust_nutation_deg, seed=cfg.seed, H0=H0)
+    if cfg.spin_rpm < 0:  # the samples nutate about +z; mirror them for a spin about -z
+        samples = samples._replace(omega0=samples.omega0 * np.array([1.0, 1.0, -1.0]))
+    cone = math.degrees(float(thruster.cone_half_angle))
+
+    def torque_of(tilt_deg):
+        return thruster.torque(jnp.deg2rad(tilt_deg))
+
+    @jax.jit
+    def judge(tilts_deg):
+        def one(t):
+            v = robust_objective(samples, torque_of, t, mode="expected", t_end=cfg.t_end_s)
+            return v.objective, jnp.max(v.dE), v.fast_all, jnp.mean(v.code == 1)
+        return jax.vmap(one)(tilts_deg)
+
+    def evaluate(tilts):
+        e, w, f, frac = (np.asarray(v) for v in judge(jnp.asarray(tilts, dtype=float)))
+        return e, w, f, frac
+
+    rec_tilt = np.asarray(best.tilt_deg, float)
+    e, w, f, frac = evaluate(rec_tilt[None])
+    nominal_design = {"tilt_deg": rec_tilt.tolist(), "dE_nominal": best.dE_max_final,
+                      "dE_expected": float(e[0]), "dE_worst": float(w[0]),
+                      "fast_fraction": float(frac[0])}
+    grid = cone_grid(cone, 9)
+    e, w, f, frac = evaluate(grid)
+    best_frac = max(float(np.max(np.where(np.isfinite(e), frac, 0.0))),
+                    nominal_design["fast_fraction"])
+    ok = (frac >= best_frac - 1e-9) & np.isfinite(e)
+    robust = None
+    if best_frac > 0 and ok.any():
+        i = int(np.argmin(np.where(ok, e, np.inf)))
+        x, fx = grid[i].copy(), float(e[i])
+        if (nominal_design["fast_fraction"] >= best_frac - 1e-9
+                and nominal_design["dE_expected"] < fx):
+            x, fx = rec_tilt.copy(), nominal_design["dE_expected"]
+        step = 2.0
+        dirs = np.array([[1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [1, -1], [-1, 1], [-1, -1]],
+                        float)
+        while step >= 0.02:
+            cand = x + step * dirs
+            r = np.hypot(cand[:, 0], cand[:, 1])
+            cand = np.where((r > cone)[:, None], cand * (cone / np.maximum(r, 1e-300))[:, None],
+                            cand)
+            ce, cw, cf, cfrac = evaluate(cand)
+            good = (cfrac >= best_frac - 1e-9) & np.isfinite(ce) & (ce < fx)
+            if good.any():
+                j = int(np.argmin(np.where(good, ce, np.inf)))
+                x, fx = cand[j], float(ce[j])
+            else:
+                step /= 2
+        e, w, f, frac = evaluate(x[None])
+        m = recovery_metrics(craft, omega0, torque_of(jnp.asarray(x)), t_end=cfg.t_end_s)
+        robust = {"tilt_deg": x.tolist(), "direction": _vec(thruster.direction(
+                      jnp.deg2rad(jnp.asarray(x)))),
+                  "torque": _vec(torque_of(jnp.asarray(x))),
+                  "dE_nominal": _f(m.dE_max_final), "motion_nominal": motion_name(m),
+                  "dE_expected": float(e[0]), "dE_worst": float(w[0]),
+                  "fast_fraction": float(frac[0])}
+    out = {"samples": {k: v for k, v in samples.describe().items() if k != "phase_deg"},
+           "best_fast_fraction": best_frac,
+           "recommended_under_uncertainty": nominal_design, "robust_optimum": robust}
+    L = [f"Robustness ({cfg.robust_samples} samples: each inertia +-"
+         f"{100 * cfg.robust_spread:g} %, initial nutation {cfg.robust_nutation_deg:g} deg at "
+         "a random phase)",
+         "  recommended  dE_max(inf) nominal {:.4f}, expected {:.4f}, worst {:.4f} N m; fast "
+         "in {:.0f} % of the samples".format(
+             nominal_design["dE_nominal"], nominal_design["dE_expected"],
+             nominal_design["dE_worst"], 100 * nominal_design["fast_fraction"])]
+    if robust is None:
+        L.append("  no direction in the cone recovers fast in any sample")
+    else:
+        if best_frac < 1.0:
+            L.append(f"  no direction in the cone recovers fast in every sample; the robust "
+                     f"tilt reaches the best fraction, {100 * best_frac:.0f} % (the others "
+                     "recover slowly or not at all)")
+        loss_unc = nominal_design["dE_expected"] - robust["dE_expected"]
+        loss_nom = (robust["dE_nominal"] or math.nan) - nominal_design["dE_nominal"]
+        out["cross_loss"] = {"recommended_under_uncertainty_expected": loss_unc,
+                             "robust_at_nominal": loss_nom}
+        L += ["  robust tilt  {:+.2f}, {:+.2f} deg: dE_max(inf) nominal {:.4f}, expected "
+              "{:.4f}, worst {:.4f} N m; fast in {:.0f} %".format(
+                  *robust["tilt_deg"], robust["dE_nominal"], robust["dE_expected"],
+                  robust["dE_worst"], 100 * robust["fast_fraction"]),
+              f"  cross-loss   the recommended direction gives up {loss_unc:+.4f} N m "
+              f"(expected) under uncertainty; the robust one {loss_nom:+.4f} N m at nominal "
+              "conditions"]
+        if nominal_design["fast_fraction"] < best_frac - 1e-9:
+            L.append("  WARNING: the recommended direction recovers fast in fewer samples "
+                     "than the robust tilt; prefer the robust tilt if the inertias are "
+                     "uncertain")
+    out["lines"] = L
+    return out
+
+
+def _clean(obj):
+    """JSON-ready: numpy and JAX scalars to floats, NaN/inf to None, tuples to lists."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (bool, str)) or obj is None:
+        return obj
+    if isinstance(obj, int):
+        return obj
+    try:
+        arr = np.asarray(obj)
+    except Exception:  # noqa: BLE001 - anything else is shown by its text
+        return str(obj)
+    if arr.ndim == 0:
+        if arr.dtype == bool:
+            return bool(arr)
+        if np.issubdtype(arr.dtype, np.integer):
+            return int(arr)
+        v = float(arr)
+        return v if math.isfinite(v) else None
+    return _clean(arr.tolist())
+
+
+def design_lines(r: dict) -> list[str]:
+    """The human-readable report of :func:`run_design`."""
+    c, rec = r["config"], r["recommended"]
+    ev, burn = rec["events"], rec["burn"]
+    L = [
+        "Flat-spin recovery: thruster design",
+        "  spacecraft  A, B, C = {:g}, {:g}, {:g} kg m^2, flat spin {:g} rpm about the major "
+        "axis z".format(*c["inertia"], c["spin_rpm"]),
+        "  thruster    F = {:g} N at r = ({:g}, {:g}, {:g}) m, Isp = {:g} s, cone {:g} deg "
+        "around d0 = ({:.3f}, {:.3f}, {:.3f})".format(
+            c["force_n"], *c["position_m"], c["isp_s"], c["cone_deg"],
+            *r["nominal"]["direction"]),
+        f"  T1* (least torque on the minor axis x alone that recovers) = "
+        f"{r['critical']['T1_star']:.3f} N m",
+        "",
+        "Recommended firing direction (least residual nutation energy with a fast recovery)",
+        "  direction   d = ({:+.4f}, {:+.4f}, {:+.4f}) (body frame), tilt {:+.2f}, {:+.2f} "
+        "deg from d0".format(*rec["direction"], *rec["tilt_deg"]),
+        "  torque      T = r x F d = ({:+.3f}, {:+.3f}, {:+.3f}) N m, |T| = {:.3f} N m, "
+        "alpha = {:.2f} deg".format(*rec["torque"], rec["torque_magnitude"], rec["alpha_deg"]),
+        f"  recovery    {rec['motion'].replace('_', ' ')}: the spin axis leaves the major "
+        "axis within the first nutation cycle",
+        "  timeline    w1 least at {} s; separatrix crossed (spin now about the minor axis "
+        "x) at {} s; w3 = 0 at {} s".format(*(_s(ev[k]) for k in
+                                              ("t_first_min_w1", "t_sep", "t_w3_zero"))),
+        f"  residual    dE_max(inf) = {rec['dE_max_final']:.4f} N m (H^2/2A - E, the "
+        "nutation energy left; 0 = pure spin about x)",
+    ]
+    if burn["found"]:
+        L += [
+            f"  burn        cut off at t_off = {burn['t_off']:.2f} s: final nutation "
+            f"{burn['nu_final_deg']:.2f} deg (bound {burn['nu_max_deg']:g} deg), spin about "
+            f"x {burn['spin_rate_x_rpm']:.1f} rpm",
+            f"  propellant  {burn['propellant_kg']:.3f} kg (F t_off / (Isp g0)); recovery "
+            f"margin at cut-off {burn['sep_margin']:.3f} (1 = pure spin, 0 = separatrix)",
+        ]
+    else:
+        L.append(f"  burn        nutation stays above {burn['nu_max_deg']:g} deg within "
+                 f"{c['t_end_s']:g} s: lengthen --t-end or relax --nu-max")
+    lp = r["least_propellant"]
+    if lp.get("t_off") is not None and math.isfinite(lp["t_off"]):
+        L += ["", "Least-propellant direction (final nutation <= {:g} deg)".format(
+            c["nu_max_deg"]),
+            "  direction   d = ({:+.4f}, {:+.4f}, {:+.4f}), tilt {:+.2f}, {:+.2f} deg".format(
+                *lp["direction"], *lp["tilt_deg"]),
+            f"  burn        t_off = {lp['t_off']:.2f} s, propellant {lp['propellant_kg']:.3f} "
+            f"kg, final nutation {lp['nu_final_deg']:.2f} deg"]
+    if r.get("robust"):
+        L += [""] + r["robust"]["lines"]
+    if r.get("top_sensitivities"):
+        L += ["", "Largest sensitivities at the recommended direction (elasticity: % change "
+              "of the result per % change of the input; per deg for angles)"]
+        for s in r["top_sensitivities"]:
+            L.append("  {:<14s} w.r.t. {:<10s} {:+9.3f}".format(s["metric"], s["parameter"],
+                                                                s["elasticity"]))
+    if r.get("pareto"):
+        L += ["", "Pareto front (the best equatorial torque at each |T|; this thruster makes "
+              f"|T| = {rec['torque_magnitude']:.3f} N m): |T| [N m] -> dE_max(inf) [N m], "
+              "t_sep [s]"]
+        for p in r["pareto"]["front"]:
+            L.append("  {:7.3f} -> {:.4f}, {:.2f} (alpha {:.2f} deg)".format(
+                p["magnitude"], p["dE_max_final"], p["t_sep"], p["alpha_deg"]))
+    L += ["", "Figures: " + ", ".join(r["figures"].values()),
+          f"JSON: {os.path.join(r['out'], 'design.json')}; elapsed {r['elapsed_s']:.0f} s"]
+    return L
+
+
+def _s(x):
+    return "--" if x is None else f"{x:.2f}"
