@@ -1,0 +1,894 @@
+"""Reproduction of paper 001 (Janssens & van der Ha, equatorial torque): Tables 1-2 and
+Figs. 1-10 (issue 5), one builder per item.
+
+Every builder ``build_x(out_dir, *, quick=False, progress=False) -> Item`` computes what the
+caption and the text describe with the library's public API, writes PNG(s) to ``out_dir``
+and returns the published numbers beside the computed ones (:mod:`.common`). The caller
+enables float64 (``jax.config.update("jax_enable_x64", True)``).
+
+Paper craft A, B, C = 200, 300, 400 kg m^2, pure flat spin 5 rpm about +z (001 eq. 5).
+All time histories come from one compiled, vmapped function (:func:`runs`:
+``simulate`` + ``metrics_from_trajectory`` + a dense sampling), so the whole paper costs one
+diffrax compilation plus the Taylor zone-map classifier's (Figs. 2 and 6). Results are cached
+per (torque, horizon) within the process, so Table 1 and Figs. 7-8 share their runs.
+
+The torques of Figs. 4a-b and 5a-b are not printed in 001; the ones used here are chosen to
+show what the text describes (each caption says which, and why).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..analytic import equatorial as eq
+from ..body import Spacecraft, delta_E_max
+from ..classify import MOTION_NAMES, motion_code
+from ..events import metrics_from_trajectory
+from ..plots import MOTION_COLORS, _agg, plot_polar_sweep, plot_recovery, plot_zone_map
+from ..simulate import simulate
+from ..states import flat_spin, rpm_to_rad_s
+from ..studies import PAPER_MEAN_ABS_DIFF
+from ..zonemap import zone_map
+from .common import Item, Number, timed
+from .common import printed_tolerance as common_tol
+
+__all__ = ["ITEMS", "runs", "cli_main"] + [
+    f"build_{n}" for n in ("table1", "table2", "fig1", "fig2", "fig3", "fig4", "fig5",
+                           "fig6", "fig7", "fig8", "fig9", "fig10")]
+
+CRAFT = Spacecraft(200.0, 300.0, 400.0)
+SPIN_RPM = 5.0
+OMEGA0 = rpm_to_rad_s(SPIN_RPM)  # rad/s
+T_STAR_001 = 16.2203  # N m, 001 sec. 4 and Table 1 column T* (ERRATA E-001-T1-Tstar)
+GREEN = (10.0, -10.0)  # N m, 001 sec. 4, Fig. 6 green dot, Fig. 7b
+CRAFT_TXT = "A, B, C = 200, 300, 400 kg m$^2$, flat spin 5 rpm about +z"
+
+# -- the one compiled engine ----------------------------------------------------------------
+
+_LANES = 16  # cases per compiled call (fixed: one compilation)
+_SAMPLES = 4001  # dense samples per case, uniform over [0, t_end]
+_CACHE: dict = {}
+
+
+@eqx.filter_jit
+def _runs_jit(craft, omega0, torques, t_end):
+    s = jnp.linspace(0.0, 1.0, _SAMPLES)
+
+    def one(T, te):
+        traj = simulate(craft, omega0, T, t_end=te)
+        m = metrics_from_trajectory(craft, traj)
+        ys = jax.vmap(traj.evaluate)(s * te)
+        ev = jnp.stack([m.t_first_min_w1, m.t_sep, m.t_w3_zero, m.t_w2_zero])
+        yev = jax.vmap(lambda t: traj.evaluate(jnp.where(jnp.isfinite(t), t, 0.0)))(ev)
+        return m, motion_code(m), ys, yev
+
+    return jax.vmap(one)(torques, t_end)
+
+
+def _key(T, t_end):
+    T = [float(v) for v in T] + [0.0] * (3 - len(T))
+    return (*T, float(t_end))
+
+
+def runs(cases) -> list[dict]:
+    """Simulate the paper craft from the 5 rpm flat spin for each (torque [N m], t_end [s])
+    in ``cases`` (cached). Each result: ``T`` (3,), ``t`` (samples,) [s], ``w`` (samples, 3)
+    [rad/s], ``dE`` = dE_max(t) [N m], ``m`` (dict of the RecoveryMetrics fields),
+    ``motion`` (name), ``w_ev`` (4, 3) the rates at the events t_first_min_w1, t_sep,
+    t_w3_zero, t_w2_zero."""
+    keys = [_key(T, te) for T, te in cases]
+    todo = list(dict.fromkeys(k for k in keys if k not in _CACHE))
+    omega0 = flat_spin(spin_rpm=SPIN_RPM)
+    for i in range(0, len(todo), _LANES):
+        chunk = todo[i:i + _LANES]
+        pad = chunk + [chunk[-1]] * (_LANES - len(chunk))
+        P = jnp.asarray(np.array([k[:3] for k in pad]), dtype=jnp.float64)
+        te = jnp.asarray(np.array([k[3] for k in pad]), dtype=jnp.float64)
+        m, code, ys, yev = _runs_jit(CRAFT, omega0, P, te)
+        fields = {f: np.asarray(getattr(m, f)) for f in m.__dataclass_fields__}
+        ys, yev, code = np.asarray(ys), np.asarray(yev), np.asarray(code)
+        for j, k in enumerate(chunk):
+            w = ys[j]
+            _CACHE[k] = {
+                "T": np.array(k[:3]), "t_end": k[3], "t": np.linspace(0.0, k[3], _SAMPLES),
+                "w": w, "dE": np.asarray(delta_E_max(CRAFT, jnp.asarray(w))),
+                "m": {f: v[j].item() for f, v in fields.items()},
+                "motion": MOTION_NAMES[int(code[j])], "w_ev": yev[j],
+            }
+    return [_CACHE[k] for k in keys]
+
+
+def run(T, t_end=200.0) -> dict:
+    return runs([(T, t_end)])[0]
+
+
+# -- helpers --------------------------------------------------------------------------------
+
+
+def _builder(fn):
+    """common.timed, then one progress line per item."""
+    t = timed(fn)
+
+    @functools.wraps(fn)
+    def wrapper(out_dir, *, quick=False, progress=False):
+        os.makedirs(out_dir, exist_ok=True)
+        item = t(out_dir, quick=quick, progress=progress)
+        if progress:
+            bad = sum(n.status == "UNEXPLAINED" for n in item.numbers)
+            print(f"  {item.id:<12} {item.seconds:6.1f} s  {len(item.numbers):3d} numbers"
+                  f"{f', {bad} UNEXPLAINED' if bad else ''}  -> "
+                  + ", ".join(os.path.basename(p) for p in item.paths), flush=True)
+        return item
+
+    wrapper.__wrapped__ = fn
+    return wrapper
+
+
+def _save(fig, out_dir, name, dpi=120):
+    plt = _agg()
+    path = os.path.join(out_dir, name)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def _events(r):
+    m = r["m"]
+    return {k: (m[k] if math.isfinite(m[k]) else None)
+            for k in ("t_first_min_w1", "t_sep", "t_w3_zero", "t_w2_zero")}
+
+
+def _first_positive_min_w1(r):
+    """First local minimum of w1 with w1 > 0 [s] (parabolic refinement on the samples)."""
+    t, w1 = r["t"], r["w"][:, 0]
+    j = np.where((w1[1:-1] < w1[:-2]) & (w1[1:-1] <= w1[2:]) & (w1[1:-1] > 0))[0]
+    if not j.size:
+        return float("nan")
+    i = j[0] + 1
+    y0, y1, y2 = w1[i - 1], w1[i], w1[i + 1]
+    h = t[1] - t[0]
+    den = y0 - 2 * y1 + y2
+    return float(t[i] + (0.5 * h * (y0 - y2) / den if den != 0 else 0.0))
+
+
+def _rates_axes(ax, r, *, t_max=None, legend=True):
+    cols = ("#1f77b4", "#ff7f0e", "#2ca02c")
+    names = (r"$\omega_1$ (minor axis x)", r"$\omega_2$ (intermediate y)",
+             r"$\omega_3$ (major axis z)")
+    sel = slice(None) if t_max is None else r["t"] <= t_max
+    for j in range(3):
+        ax.plot(r["t"][sel], r["w"][sel, j], color=cols[j], lw=0.8, label=names[j])
+    ax.axhline(0.0, color="0.6", lw=0.5)
+    ax.set_xlabel("time $t$ [s]")
+    ax.set_ylabel(r"body rates $\omega_j$ [rad/s]")
+    ax.grid(alpha=0.3)
+    if legend:
+        ax.legend(fontsize=8, loc="upper left")
+
+
+def _motion_label(r):
+    return r["motion"].replace("_", " ")
+
+
+# -- 001 Table 1 ----------------------------------------------------------------------------
+
+#: column -> torque [N m], event times [s], w1 at them [rad/s] (None: printed "~0"), t_s [s],
+#: dE_max initial / final [N m]. As printed.
+TABLE1 = {
+    "T*": dict(T=(T_STAR_001, 0.0), times=("32.874", "53.188", "55.527", "61.291"),
+               w1=(None, "0.140", "0.275", "1.117"), t_s="49.136",
+               dE=("54.831", "54.831")),
+    "10,-10": dict(T=GREEN, times=("20.133", "35.6", "43.242", "47.317"),
+                   w1=("0.022", "0.333", "0.576", "0.794"), t_s="31.365",
+                   dE=("54.831", "4.875")),
+}
+_EV_ROWS = (("t_first_min_w1", "1st minimum of w1"), ("t_sep", "dE_sep = 0"),
+            ("t_w3_zero", "w3 = 0"), ("t_w2_zero", "w2 = 0"))
+
+
+@_builder
+def build_table1(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Table 1: events of the recoveries under T = (T*, 0) (Fig. 7a) and (10, -10) N m
+    (Fig. 7b); drawn as a table of published vs computed values."""
+    res = runs([(TABLE1[c]["T"], 200.0) for c in TABLE1])
+    nums = [Number("T_star", "T* of the column T = {T*, 0} (001 sec. 4) [N m]",
+                   float(eq.T1_star_flat(CRAFT, OMEGA0)), "N m", "16.2203", errata="E-001-T1-Tstar",
+                   note="exact root of 000 eqs. 26-27; the column is simulated at 16.2203")]
+    rows = []
+    for (col, spec), r in zip(TABLE1.items(), res, strict=True):
+        m = r["m"]
+        tag = "E-001-T1-Tstar" if col == "T*" else None
+        for (key, label), tp, wp, wev in zip(_EV_ROWS, spec["times"], spec["w1"], r["w_ev"],
+                                             strict=True):
+            nums.append(Number(f"{col}/{key}", f"{label}, time ({col})", m[key], "s", tp,
+                               errata=tag))
+            if wp is None:
+                nums.append(Number(f"{col}/w1@{key}", f"{label}, w1 ({col}), printed ~0",
+                                   wev[0], "rad/s", "0", tolerance=0.005, errata=tag,
+                                   note="printed '~0': the minimum just grazes zero at T*"))
+            else:
+                nums.append(Number(f"{col}/w1@{key}", f"{label}, w1 ({col})", wev[0],
+                                   "rad/s", wp, errata=tag))
+            rows.append((f"{label} [s] / w1 [rad/s]", col, f"{tp} / {wp or '~0'}",
+                         f"{m[key]:.3f} / {wev[0]:.3f}"))
+        nums.append(Number(f"{col}/t_s", f"linear w1(t_s) = 0 ({col})", m["t_s"], "s",
+                           spec["t_s"], errata="E-001-T1-ts",
+                           note="asymptotic secular line (events.py estimator, <= 1e-3 s from "
+                                "1500-3000 s runs: 49.1402 / 31.3657 s)"))
+        nums.append(Number(f"{col}/dE_initial", f"dE_max initial ({col})",
+                           m["dE_max_initial"], "N m", spec["dE"][0]))
+        nums.append(Number(f"{col}/dE_final", f"dE_max final ({col})", m["dE_max_final"],
+                           "N m", spec["dE"][1], errata=tag))
+        rows += [("t_s [s]", col, spec["t_s"], f"{m['t_s']:.3f}"),
+                 ("dE_max initial / final [N m]", col, f"{spec['dE'][0]} / {spec['dE'][1]}",
+                  f"{m['dE_max_initial']:.3f} / {m['dE_max_final']:.3f}")]
+    path = _table_png(out_dir, "001_table1.png",
+                      "001 Table 1: events of the recoveries of Figs. 7a,b (published | computed)",
+                      ("quantity", "column", "published", "computed"), rows,
+                      f"{CRAFT_TXT}; T* column simulated at T1 = 16.2203 N m; t_end = 200 s")
+    return Item("001-table1", "Table 1. Comparison of results for torque strategies of "
+                "Figs. 7a,b", [path], nums,
+                "Event times and w1 at them, the secular-line time t_s and dE_max initial/"
+                "final for T = (16.2203, 0) and (10, -10) N m (diffrax Dopri8, t_end = 200 s; "
+                "events by bisection on the dense output; dE_max(inf) by the tail estimator "
+                "of events.py).")
+
+
+def _table_png(out_dir, name, title, header, rows, foot, status=None):
+    plt = _agg()
+    h = 0.9 + 0.24 * (len(rows) + 1)
+    fig, ax = plt.subplots(figsize=(10.5, h))
+    ax.axis("off")
+    tab = ax.table(cellText=[list(r) for r in rows], colLabels=list(header), loc="upper center",
+                   cellLoc="center", colLoc="center")
+    tab.auto_set_font_size(False)
+    tab.set_fontsize(8)
+    tab.scale(1.0, 1.15)
+    for (i, _), cell in tab.get_celld().items():
+        if i == 0:
+            cell.set_facecolor("#dde5f0")
+            cell.set_text_props(weight="bold")
+        elif status is not None and status[i - 1]:
+            cell.set_facecolor(status[i - 1])
+    ax.set_title(title, fontsize=10)
+    fig.text(0.5, 0.01, foot, ha="center", va="bottom", fontsize=7.5, color="0.3")
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return _save(fig, out_dir, name, dpi=130)
+
+
+# -- 001 Table 2 ----------------------------------------------------------------------------
+
+#: -alpha [deg] -> printed (T1, T2) [N m], t(w1,min), t_sep, t(w3 = 0) [s], dE_max(inf) [N m].
+TABLE2 = {
+    31.08: (("13.71", "-8.25"), "14.85", "17.55", "21.41", "18"),
+    40.0: (("12.26", "-10.28"), "16.61", "20.86", "25.71", "8"),
+    45.0: (("11.31", "-11.31"), "17.96", "24.28", "30.79", "3.5"),
+    50.0: (("10.28", "-12.25"), "19.14", "28.66", "39.56", "1.17"),
+    50.5: (("10.18", "-12.35"), "19.23", "29.10", "40.42", "1.135"),
+    51.0: (("10.07", "-12.43"), "19.31", "29.52", "41.06", "1.14"),
+    55.0: (("9.18", "-13.01"), "19.75", "32.81", "43.03", "2"),
+    60.0: (("8", "-13.86"), "19.75", "35.63", "45.60", "3.25"),
+    65.0: (("6.76", "-14.5"), "19.65", "39.91", "53", "2.2"),
+    70.0: (("5.47", "-15.03"), "19.56", "50.87", "180", "0.11"),  # printed "5.4715.03"
+}
+#: Known deviations (ERRATA.md) by (row, quantity).
+TABLE2_ERRATA = {
+    (31.08, "T1"): "E-001-T2-31", (31.08, "T2"): "E-001-T2-31",
+    (50.0, "T2"): "E-001-T2-50", (70.0, "T2"): "E-001-T2-50",
+    (55.0, "T2"): "E-001-T2-55", (55.0, "t_min"): "E-001-T2-55",
+    (55.0, "t_sep"): "E-001-T2-55", (55.0, "t_w3"): "E-001-T2-55",
+    (50.0, "t_w3"): "E-001-T2-50", (65.0, "t_w3"): "E-001-T2-65",
+}
+QUICK_TABLE2_ROWS = (31.08, 50.5, 55.0, 70.0)
+
+
+def _table2_torque(alpha):
+    """The torque that reproduces each row: 16 N m at -alpha, except row 31.08 which the
+    paper simulated at its printed (13.71, -8.25) N m (ERRATA E-001-T2-31)."""
+    if alpha == 31.08:
+        return (13.71, -8.25)
+    a = math.radians(alpha)
+    return (16.0 * math.cos(a), -16.0 * math.sin(a))
+
+
+def _min_alpha_dE(alphas, dE):
+    """-alpha [deg] of the least dE_max(inf) (parabola through the best sample and its
+    neighbours)."""
+    alphas, dE = np.asarray(alphas, float), np.asarray(dE, float)
+    i = int(np.nanargmin(dE))
+    if 0 < i < len(dE) - 1:
+        x, y = alphas[i - 1:i + 2], dE[i - 1:i + 2]
+        c = np.polyfit(x, y, 2)
+        if c[0] > 0:
+            return float(-c[1] / (2 * c[0]))
+    return float(alphas[i])
+
+
+@_builder
+def build_table2(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Table 2: |T| = 16 N m at -alpha = 31.08 ... 70 deg."""
+    alphas = QUICK_TABLE2_ROWS if quick else tuple(TABLE2)
+    fine = np.linspace(49.0, 52.5, 5 if quick else 15)
+    res = runs([(_table2_torque(a), 200.0) for a in alphas]
+               + [(_table2_torque(a), 200.0) for a in fine])
+    nums, rows, colours = [], [], []
+    for a, r in zip(alphas, res[:len(alphas)], strict=True):
+        (T1p, T2p), tmin, tsep, tw3, dEp = TABLE2[a]
+        m = r["m"]
+        ar = math.radians(a)
+        vals = {"T1": 16.0 * math.cos(ar), "T2": -16.0 * math.sin(ar),
+                "t_min": m["t_first_min_w1"], "t_sep": m["t_sep"], "t_w3": m["t_w3_zero"],
+                "dE": m["dE_max_final"]}
+        pub = {"T1": T1p, "T2": T2p, "t_min": tmin, "t_sep": tsep, "t_w3": tw3, "dE": dEp}
+        units = {"T1": "N m", "T2": "N m", "t_min": "s", "t_sep": "s", "t_w3": "s",
+                 "dE": "N m"}
+        labels = {"T1": "T1 = 16 cos(alpha)", "T2": "T2 = 16 sin(alpha)",
+                  "t_min": "t(w1,min)", "t_sep": "t_sep", "t_w3": "t(w3 = 0)",
+                  "dE": "dE_max(inf)"}
+        row_nums = []
+        for q in ("T1", "T2", "t_min", "t_sep", "t_w3", "dE"):
+            tol = None
+            if q == "dE" and a in (31.08, 40.0):
+                tol = 1.0  # printed "~18", "~8"
+            if q in ("t_min", "t_sep", "t_w3"):
+                tol = 2 * common_tol(pub[q])  # one unit of the last digit (rounded inputs,
+                # truncated outputs: E-001-T2-50), as tests/test_paper_001.py
+            tag = "E-001-T2-dE" if q == "dE" else TABLE2_ERRATA.get((a, q))
+            note = ""
+            if q == "dE":
+                note = (f"200 s tail estimate (spread {m['dE_max_final_spread']:.2g}); the "
+                        "printed values are short-window approximations")
+            if q in ("T1", "T2") and a == 70.0:
+                note = "printed '5.4715.03' (lost separator, E-001-T2-70)"
+            if a == 31.08 and q not in ("T1", "T2"):
+                note = "simulated at the printed (13.71, -8.25) N m (E-001-T2-31)"
+            n = Number(f"{a:g}/{q}", f"-alpha = {a:g} deg: {labels[q]}", vals[q], units[q],
+                       pub[q], tolerance=tol, errata=tag, note=note)
+            row_nums.append(n)
+        nums += row_nums
+        digits = [max(_dec(n.published), 3 if n is row_nums[-1] else 2) for n in row_nums]
+        rows.append([f"{a:g}"] + [f"{n.published} | {n.computed:.{d}f}"
+                                  for n, d in zip(row_nums, digits, strict=True)]
+                    + [_motion_label(r)])
+        colours.append(None)
+    fr = res[len(alphas):]
+    a_min = _min_alpha_dE(fine, [r["m"]["dE_max_final"] for r in fr])
+    nums.append(Number("alpha_min_dE", "-alpha of the least dE_max(inf) at |T| = 16 N m "
+                       "(001 sec. 4 text)", a_min, "deg", "50.5", errata="E-001-T2-dE",
+                       note=f"parabola through the least of {len(fine)} samples over "
+                            f"{fine[0]:g}..{fine[-1]:g} deg"))
+    nums.append(Number("T_star_text", "T* quoted for comparison with |T| (001 sec. 4)",
+                       float(eq.T1_star_flat(CRAFT, OMEGA0)), "N m", "16.2203",
+                       errata="E-001-T1-Tstar"))
+    path = _table_png(out_dir, "001_table2.png",
+                      "001 Table 2: |T| = 16 N m, varying angle alpha (published | computed)",
+                      ("-alpha [deg]", "T1 [N m]", "T2 [N m]", "t(w1,min) [s]", "t_sep [s]",
+                       "t(w3=0) [s]", "dE_max(inf) [N m]", "motion"), rows,
+                      f"{CRAFT_TXT}; T = 16 (cos alpha, sin alpha) N m (row 31.08: printed "
+                      "torque); t_end = 200 s; dE_max(inf): 200 s tail estimate.\n"
+                      f"Least dE_max(inf) at -alpha = {a_min:.2f} deg (paper 50.5). Deviations "
+                      "beyond the printed digits: ERRATA.md E-001-T2-*")
+    return Item("001-table2", "Table 2. Results for varying angle alpha and torque magnitude "
+                "16 N m", [path], nums,
+                "Event times, dE_max(inf) (200 s tail estimate) and motion class along |T| = "
+                "16 N m; the printed T1, T2 are compared with 16 (cos, sin) alpha. "
+                + ("Quick mode: rows " + ", ".join(f"{a:g}" for a in alphas) + "."
+                   if quick else "All rows."))
+
+
+def _dec(text):
+    t = str(text)
+    return len(t.split(".")[1]) if "." in t else 0
+
+
+# -- Fig. 1 ---------------------------------------------------------------------------------
+
+
+@_builder
+def build_fig1(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Figs. 1a-c: w1-w2 trajectories for T1 = 16.22 N m, T2 = +-10 N m against the
+    linear ellipse (eqs. 13-14); w3 against the averaged spin Omega(t) (eqs. 18)."""
+    plt = _agg()
+    wn = float(eq.omega_n(CRAFT, OMEGA0))
+    Tn = 2 * math.pi / wn
+    Ta, Tb = (16.22, 10.0), (16.22, -10.0)
+    ra, rb = runs([(Ta, Tn), (Tb, Tn)])
+    rc = run(Tb, 40.0)
+    fig, axes = plt.subplots(1, 3, figsize=(15.5, 6.4))
+    nums = [Number("eccentricity", "eccentricity sqrt(1 - k1/k2) of the ellipses",
+                   float(eq.ellipse_eccentricity(CRAFT)), ""),
+            Number("omega_n", "nutation frequency w_n = k Omega0 (eq. 6)", wn, "rad/s"),
+            Number("T_n", "nutation period 2 pi / w_n", Tn, "s")]
+    for ax, r, T, tag in ((axes[0], ra, Ta, "a"), (axes[1], rb, Tb, "b")):
+        tl = np.linspace(0.0, Tn, 400)
+        lin = np.asarray(eq.equatorial_rates(CRAFT, OMEGA0, jnp.asarray(T), jnp.asarray(tl)))
+        c = np.asarray(eq.ellipse_centre(CRAFT, OMEGA0, jnp.asarray(T)))
+        ax.plot(r["w"][:, 0], r["w"][:, 1], color=MOTION_COLORS[r["motion"]], lw=1.6,
+                label=f"numerical, 0 <= t <= {Tn:.1f} s ({_motion_label(r)} by 200 s)"
+                if tag == "b" else f"numerical, 0 <= t <= {Tn:.1f} s (one nutation period)")
+        ax.plot(lin[:, 0], lin[:, 1], "k--", lw=1.0, label="linear model, eq. (13)")
+        ax.plot(*c, "k+", ms=12, mew=1.5,
+                label=rf"centre C = ($\omega_{{1C}}, \omega_{{2C}}$) = ({c[0]:.3f}, {c[1]:.3f})")
+        ax.plot(0, 0, "o", color="#d62728", ms=5, label="start (pure flat spin)")
+        ts = r["m"]["t_sep"]
+        if math.isfinite(ts) and ts <= Tn:
+            j = int(np.searchsorted(r["t"], ts))
+            ax.plot(*r["w"][j, :2], "s", color="#d62728", ms=6,
+                    label=rf"separatrix crossing $t_{{sep}}$ = {ts:.2f} s")
+        ax.set_xlabel(r"$\omega_1$ [rad/s]")
+        ax.set_ylabel(r"$\omega_2$ [rad/s]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=1,
+                  frameon=False)
+        ax.set_title(f"Fig. 1{tag}: $T_1$ = {T[0]:g} N m, $T_2$ = {T[1]:g} N m", fontsize=10)
+        nums += [Number(f"1{tag}/T1", f"Fig. 1{tag} T1 (caption)", T[0], "N m", "16.22"),
+                 Number(f"1{tag}/T2", f"Fig. 1{tag} T2 (caption)", T[1], "N m",
+                        "10" if T[1] > 0 else "-10"),
+                 Number(f"1{tag}/w1C", f"Fig. 1{tag} ellipse centre w1C (eq. 14a)", c[0],
+                        "rad/s"),
+                 Number(f"1{tag}/w2C", f"Fig. 1{tag} ellipse centre w2C (eq. 14b)", c[1],
+                        "rad/s")]
+    ax = axes[2]
+    Om = np.asarray(eq.averaged_spin(CRAFT, OMEGA0, jnp.asarray(Tb), jnp.asarray(rc["t"])))
+    tau = float(eq.spin_time_constant(CRAFT, OMEGA0, jnp.asarray(Tb)))
+    ax.plot(rc["t"], rc["w"][:, 2], color="#2ca02c", lw=1.0, label=r"$\omega_3(t)$ numerical")
+    ax.plot(rc["t"], Om, "k--", lw=1.4,
+            label=rf"$\Omega(t) = \Omega_0(1+t/\tau)^{{1/3}}$, eq. (18); $\tau$ = {tau:.2f} s")
+    ax.axvline(rc["m"]["t_sep"], color="#d62728", ls=":", lw=1,
+               label=f"$t_{{sep}}$ = {rc['m']['t_sep']:.2f} s")
+    ax.axhline(0, color="0.6", lw=0.5)
+    ax.set_xlabel("time $t$ [s]")
+    ax.set_ylabel(r"$\omega_3$, $\Omega$ [rad/s]")
+    ax.set_title(f"Fig. 1c: averaged spin vs $\\omega_3$, T = ({Tb[0]:g}, {Tb[1]:g}) N m",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
+    nums.append(Number("1c/tau", "Fig. 1c time constant tau (eq. 18b)", tau, "s"))
+    fig.suptitle(f"001 Figs. 1a-c: equatorial rates in the linear flat-spin model; {CRAFT_TXT}",
+                 fontsize=11)
+    fig.tight_layout()
+    path = _save(fig, out_dir, "001_fig1.png")
+    return Item("001-fig1", "Figs. 1. Trajectories of w1, w2 for T1 = 16.22 N m; a) T2 = 10; "
+                "b) T2 = -10 N m; c) averaged spin", [path], nums,
+                "a, b: numerical (w1, w2) over one nutation period 2 pi/w_n against the ellipse "
+                "of eq. (13) about the centre of eq. (14); c: w3(t) against the averaged spin "
+                "of eq. (18) for T = (16.22, -10) N m (the text's example with T1 > 0, T2 < 0; "
+                "the torque of Fig. 1c is not printed).")
+
+
+# -- Figs. 2 and 6: the zone map --------------------------------------------------------------
+
+_ZONES: dict = {}
+
+
+def _zones(quick):
+    n = 32 if quick else 128
+    if n not in _ZONES:
+        _ZONES[n] = zone_map(CRAFT, flat_spin(spin_rpm=SPIN_RPM), grid=(n, n), t_end=200.0)
+    return _ZONES[n]
+
+
+def _zone_numbers(z):
+    return [Number(f"cells/{k}", f"cells classified {k}", v, "cells")
+            for k, v in z.counts().items()]
+
+
+@_builder
+def build_fig2(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Fig. 2: zones of motion over (T1, T2) (Taylor batch classifier)."""
+    z = _zones(quick)
+    fig = plot_zone_map(z, circles=(), green=None, title=(
+        "001 Fig. 2: flat-spin recovery by equatorial torque ($T_1$ > 0, any $T_2$)\n"
+        f"{CRAFT_TXT}; t$_{{end}}$ = {z.t_end:g} s; {z.t1.size} x {z.t2.size} cells"))
+    _relegend(fig.axes[0], drop=lambda lab: lab.startswith("|T| = ") and "N m" in lab
+              and not any(ch.isdigit() for ch in lab))
+    path = _save(fig, out_dir, "001_fig2.png", dpi=110)
+    nums = [Number("T_star", "T* (red dot, 001 sec. 3.2/4)", z.T_star, "N m", "16.2203",
+                   errata="E-001-T1-Tstar"),
+            Number("u_star", "u* at the unstable stationary solution (001 sec. 3.2)",
+                   math.degrees(eq.U_STAR), "deg", "23.2"),
+            Number("mu1_star", "mu1* (eq. 24a)", float(eq.mu1_star(CRAFT)), "")]
+    nums += _zone_numbers(z)
+    return Item("001-fig2", "Fig. 2. Flat-spin recovery by equatorial torque (T1 > 0, any T2)",
+                [path], nums,
+                f"Motion class of every cell of a {z.t1.size}x{z.t2.size} grid T1 in [1, 40], "
+                "T2 in [-40, 40] N m (Taylor batch classifier, t_end = 200 s): fast recovery "
+                "(dark blue), slow (light blue), no recovery (orange), periodic on the axes "
+                "(red), grey: no crossing by 200 s in the 4th quadrant.")
+
+
+@_builder
+def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Fig. 6: the zone map with the circles |T| = 16 (red), 20, 30 N m, the green dot
+    T = (10, -10) N m and the white arrow at the least dE_max(inf) on |T| = 16 N m."""
+    z = _zones(quick)
+    fig = plot_zone_map(z, circles=(20.0, 30.0), green=GREEN, title=(
+        "001 Fig. 6: zones with |T| = 16 N m (red), 20 and 30 N m; green dot T = (10, -10) "
+        f"N m\n{CRAFT_TXT}; t$_{{end}}$ = {z.t_end:g} s; {z.t1.size} x {z.t2.size} cells"))
+    ax = fig.axes[0]
+    th = np.linspace(-math.pi / 2, math.pi / 2, 721)
+    ax.plot(16 * np.cos(th), 16 * np.sin(th), color="#d62728", lw=2.0, zorder=5)
+    a = math.radians(-50.5)
+    p = np.array([16 * math.cos(a), 16 * math.sin(a)])
+    ax.annotate("", xy=p, xytext=p + np.array([11.0, -13.0]), zorder=8,
+                arrowprops=dict(arrowstyle="-|>", color="white", lw=2.2, mutation_scale=16))
+    ax.annotate("", xy=p, xytext=p + np.array([11.0, -13.0]), zorder=7,
+                arrowprops=dict(arrowstyle="-|>", color="k", lw=3.4, mutation_scale=18))
+    ax.text(*(p + np.array([8.0, -16.5])), r"least $\Delta E_{max}(\infty)$ on |T| = 16:"
+            "\n" r"$\alpha$ = -50.5 deg (paper)", fontsize=7.5, zorder=8,
+            bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="k", alpha=0.9))
+    from matplotlib.lines import Line2D
+    _relegend(ax, extra=[Line2D([], [], color="#d62728", lw=2.0,
+                                label="|T| = 16 N m (Table 2, Fig. 10b)")])
+    path = _save(fig, out_dir, "001_fig6.png", dpi=110)
+    g = run(GREEN, 200.0)
+    nums = [Number("green_norm", "|T| of the green dot T = (10, -10) N m (001 sec. 4)",
+                   math.hypot(*GREEN), "N m", "14.14"),
+            Number("T_star", "T* (red dot, 001 sec. 4)", z.T_star, "N m", "16.2203",
+                   errata="E-001-T1-Tstar"),
+            Number("green_t_sep", "t_sep of the green dot (fast recovery)", g["m"]["t_sep"],
+                   "s", note=f"class: {g['motion']}")]
+    return Item("001-fig6", "Fig. 6. Zones of motion with circles of constant |T| and the "
+                "green dot", [path], nums,
+                "The zone map of Fig. 2 with the circles |T| = 16 (red: Table 2), 20 and 30 N m "
+                "(Figs. 9-10), the green dot (10, -10) N m (fast recovery with |T| < T*), T* "
+                "and an arrow at -alpha = 50.5 deg on the red circle.")
+
+
+def _relegend(ax, *, drop=None, extra=()):
+    """Redraw plot_zone_map's legend below the map, without entries ``drop(label)`` and with
+    ``extra`` handles."""
+    leg = ax.get_legend()
+    pairs = [(h, t.get_text()) for h, t in zip(leg.legend_handles, leg.get_texts(),
+                                               strict=True)]
+    pairs = [(h, lab) for h, lab in pairs if drop is None or not drop(lab)]
+    pairs += [(h, h.get_label()) for h in extra]
+    ax.legend([h for h, _ in pairs], [lab for _, lab in pairs], loc="upper center",
+              bbox_to_anchor=(0.5, -0.07), ncol=1, fontsize=8, frameon=False)
+
+
+# -- Fig. 3 ---------------------------------------------------------------------------------
+
+
+@_builder
+def build_fig3(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Fig. 3: spin-up about the major axis, T = (10, 100) N m, 5 rpm."""
+    plt = _agg()
+    T, te = (10.0, 100.0), 150.0
+    r = run(T, te)
+    Om = np.asarray(eq.averaged_spin(CRAFT, OMEGA0, jnp.asarray(T), jnp.asarray(r["t"])))
+    fig, ax = plt.subplots(figsize=(9, 5))
+    _rates_axes(ax, r, legend=False)
+    ax.plot(r["t"], Om, "k--", lw=1.2, label=r"averaged spin $\Omega(t)$, eq. (18)")
+    ax.legend(fontsize=8, loc="upper left")
+    ax.set_title(f"001 Fig. 3: rotation $\\omega(t)$ in body frame; $T_1$ = 10, $T_2$ = 100 N m, "
+                 f"$\\omega_{{30}}$ = 5 rpm\n{_motion_label(r)} (no separatrix crossing by "
+                 f"{te:g} s): all three rates grow; {CRAFT_TXT}", fontsize=9.5)
+    fig.tight_layout()
+    path = _save(fig, out_dir, "001_fig3.png")
+    w = r["w"]
+    half = r["t"] >= 0.5 * te
+    amp = np.max(np.abs(w[half]), axis=0)
+    nums = [Number("T1", "T1 (caption)", T[0], "N m", "10"),
+            Number("T2", "T2 (caption)", T[1], "N m", "100"),
+            Number("w30", "w3(0) (caption)", w[0, 2] * 60 / (2 * math.pi), "rpm", "5"),
+            Number("recovered", "separatrix crossed by t_end (1 = yes)",
+                   float(r["m"]["recovered"]), "", note=r["motion"]),
+            Number("max_w1_late", f"max |w1| over [{te / 2:g}, {te:g}] s", amp[0], "rad/s"),
+            Number("max_w2_late", f"max |w2| over [{te / 2:g}, {te:g}] s", amp[1], "rad/s"),
+            Number("w3_end", f"w3({te:g} s)", w[-1, 2], "rad/s")]
+    return Item("001-fig3", "Fig. 3. Rotation w(t) in body frame; T1 = 10, T2 = 100 N m, "
+                "w30 = 5 rpm", [path], nums,
+                f"w1, w2, w3 over 0..{te:g} s: no crossing, the spin about z grows and the "
+                "transverse amplitudes grow faster (001 sec. 3.3); dashed: eq. (18).")
+
+
+# -- Fig. 4 ---------------------------------------------------------------------------------
+
+FIG4A_T = (11.0, -2.0)  # N m, not printed in 001: near the T1 axis, T1 < T*
+FIG4B_T = (2.0, -10.0)  # N m, not printed in 001: near the T2 axis
+
+
+@_builder
+def build_fig4(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Figs. 4a,b: 4th-quadrant recoveries near the T1 axis (first positive w1 minimum
+    ~95 s, w3 = 0 at ~105 s) and near the T2 axis (w3 = 0 only after 300 s)."""
+    plt = _agg()
+    ra, rb = runs([(FIG4A_T, 150.0), (FIG4B_T, 450.0)])
+    tpm = _first_positive_min_w1(ra)
+    fig, axes = plt.subplots(2, 1, figsize=(10, 8.6))
+    for ax, r, tag in ((axes[0], ra, "a"), (axes[1], rb, "b")):
+        _rates_axes(ax, r, legend=False)
+        m = r["m"]
+        marks = [("t_sep", r"$\Delta E_{sep} = 0$", "#d62728"),
+                 ("t_w3_zero", r"$\omega_3 = 0$", "#9467bd")]
+        if tag == "a":
+            ax.axvline(tpm, color="#2ca02c", ls="--", lw=1,
+                       label=rf"first positive min of $\omega_1$ at {tpm:.1f} s")
+        for k, lab, col in marks:
+            if math.isfinite(m[k]):
+                ax.axvline(m[k], color=col, ls="--", lw=1, label=f"{lab} at {m[k]:.1f} s")
+        ax.legend(fontsize=7.5, loc="upper left", ncol=2)
+        T = r["T"]
+        ax.set_title(f"Fig. 4{tag}: T = ({T[0]:g}, {T[1]:g}) N m, near the "
+                     f"{'$T_1$' if tag == 'a' else '$T_2$'} axis ({_motion_label(r)})",
+                     fontsize=10)
+    fig.suptitle(f"001 Figs. 4a,b: recoveries in the 4th quadrant with $T_1 < T^*$; {CRAFT_TXT}"
+                 "\n(torques not printed in 001; chosen to show the text's events)", fontsize=10)
+    fig.tight_layout()
+    path = _save(fig, out_dir, "001_fig4.png")
+    note = "torque of Fig. 4a not printed; T = (11, -2) N m chosen"
+    nums = [Number("4a/t_first_pos_min_w1", "Fig. 4a: first positive minimum of w1 (t ~ 95 s)",
+                   tpm, "s", "95", tolerance=5.0, note=note + "; '~95' taken as +-5 s"),
+            Number("4a/t_w3_zero", "Fig. 4a: crossing w3 = 0 (t ~ 105 s)",
+                   ra["m"]["t_w3_zero"], "s", "105", tolerance=5.0,
+                   note=note + "; '~105' taken as +-5 s"),
+            Number("4b/t_w3_zero", "Fig. 4b: crossing w3 = 0 (paper: t > 300 s)",
+                   rb["m"]["t_w3_zero"], "s",
+                   note="torque of Fig. 4b not printed; T = (2, -10) N m chosen; printed "
+                        "'t > 300 s': " + ("holds" if rb["m"]["t_w3_zero"] > 300 else
+                                           "does NOT hold")),
+            Number("4b/t_sep", "Fig. 4b: separatrix crossing", rb["m"]["t_sep"], "s")]
+    return Item("001-fig4", "Figs. 4. Recoveries near the T1 axis (a) and near the T2 axis (b)",
+                [path], nums,
+                "w(t) for T = (11, -2) N m over 150 s (a) and (2, -10) N m over 450 s (b), "
+                "with the separatrix crossing and the first w3 = 0; the paper does not print "
+                "these torques: they are chosen near the axes to match the text's event times.")
+
+
+# -- Fig. 5 ---------------------------------------------------------------------------------
+
+FIG5A_T = (20.0, -20.0)  # N m, not printed: a 4th-quadrant torque with dE_max(inf) ~ 21
+FIG5B_T = (30.0, 10.0)  # N m, not printed: a 1st-quadrant recovery (T1 > T**)
+
+
+@_builder
+def build_fig5(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Figs. 5a,b: dE_max(t) for a recovery with T2 < 0 (drops from 54.83 to ~21 N m)
+    and with T2 > 0 (rises first, then settles)."""
+    plt = _agg()
+    ra, rb = runs([(FIG5A_T, 200.0), (FIG5B_T, 200.0)])
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
+    for ax, r, tag in ((axes[0], ra, "a"), (axes[1], rb, "b")):
+        m = r["m"]
+        ax.plot(r["t"], r["dE"], color=MOTION_COLORS[r["motion"]], lw=0.8,
+                label=r"$\Delta E_{max}(t)$ (" + _motion_label(r) + ")")
+        ax.axhline(m["dE_max_final"], color="k", ls=":", lw=1.1,
+                   label=rf"$\Delta E_{{max}}(\infty)$ = {m['dE_max_final']:.2f} N m")
+        ax.axhline(m["dE_max_initial"], color="0.5", ls="-.", lw=0.9,
+                   label=rf"$\Delta E_{{max}}(0)$ = {m['dE_max_initial']:.2f} N m")
+        ax.axvline(m["t_sep"], color="#d62728", ls="--", lw=0.9,
+                   label=rf"$t_{{sep}}$ = {m['t_sep']:.2f} s")
+        T = r["T"]
+        ax.set_title(f"Fig. 5{tag}: T = ({T[0]:g}, {T[1]:g}) N m "
+                     f"($T_2$ {'< 0' if T[1] < 0 else '> 0'})", fontsize=10)
+        ax.set_xlabel("time $t$ [s]")
+        ax.set_ylabel(r"$\Delta E_{max} = H^2/2A - E$ [N m]")
+        ax.set_ylim(0, 1.08 * float(np.max(r["dE"])))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="center right")
+    fig.suptitle(f"001 Figs. 5a,b: evolution of $\\Delta E_{{max}}(t)$; {CRAFT_TXT}\n"
+                 "(torques not printed in 001: a) chosen for $\\Delta E_{max}(\\infty)$ ~ 21 "
+                 "N m, b) a 1st-quadrant recovery)", fontsize=10)
+    fig.tight_layout()
+    path = _save(fig, out_dir, "001_fig5.png")
+    nums = [Number("5a/dE_initial", "Fig. 5a: initial dE_max", ra["m"]["dE_max_initial"], "N m",
+                   "54.83"),
+            Number("5a/dE_inf", "Fig. 5a: asymptotic dE_max(inf) ~ 21", ra["m"]["dE_max_final"],
+                   "N m", "21", note="torque of Fig. 5a not printed; T = (20, -20) N m chosen"),
+            Number("5b/dE_inf", "Fig. 5b: dE_max(inf)", rb["m"]["dE_max_final"], "N m",
+                   note="torque of Fig. 5b not printed; T = (30, 10) N m chosen"),
+            Number("5b/dE_peak", "Fig. 5b: peak of dE_max(t) (rises first)",
+                   float(np.max(rb["dE"])), "N m")]
+    return Item("001-fig5", "Figs. 5. Evolution of dE_max(t) for T2 < 0 (a) and T2 > 0 (b)",
+                [path], nums,
+                "dE_max(t) = H^2/2A - E with its initial value and the 200 s tail estimate of "
+                "dE_max(inf) for T = (20, -20) N m (a) and (30, 10) N m (b); torques chosen, "
+                "not printed.")
+
+
+# -- Figs. 7 and 8 ---------------------------------------------------------------------------
+
+
+@_builder
+def build_fig7(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Figs. 7a,b: w(t) under T = (T*, 0) and (10, -10) N m with the lines m1 (t - t_s)."""
+    res = runs([(TABLE1[c]["T"], 200.0) for c in TABLE1])
+    paths, nums = [], []
+    for tag, r in zip("ab", res, strict=True):
+        m = r["m"]
+        T = r["T"]
+        m1 = T[0] / float(CRAFT.A)
+        fig = plot_recovery(r["t"], r["w"], r["dE"], _events(r), dE_max_final=m["dE_max_final"],
+                            t_s=m["t_s"], m1=m1, title=(
+                                f"001 Fig. 7{tag}: T = ({T[0]:g}, {T[1]:g}) N m "
+                                f"({_motion_label(r)}); {CRAFT_TXT}"))
+        paths.append(_save(fig, out_dir, f"001_fig7{tag}.png"))
+        nums += [Number(f"7{tag}/m1", f"Fig. 7{tag}: slope m1 = T1/A of the secular line",
+                        m1, "rad/s^2"),
+                 Number(f"7{tag}/t_s", f"Fig. 7{tag}: t_s of the secular line (Table 1)",
+                        m["t_s"], "s")]
+    return Item("001-fig7", "Figs. 7. Recoveries under T = {T*, 0} (a) and {10, -10} N m (b)",
+                paths, nums,
+                "w1, w2, w3 over 200 s with the events of Table 1 and the secular lines "
+                "m1 (t - t_s), and dE_max(t) (constant for T2 = 0).")
+
+
+@_builder
+def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Fig. 8: dE_max(t) for T = (10, -10) N m converging to 4.875 N m, first reached at
+    51.34 s."""
+    plt = _agg()
+    r = run(GREEN, 200.0)
+    m = r["m"]
+    t, dE, dinf = r["t"], r["dE"], m["dE_max_final"]
+
+    def crossing(mask):
+        j = np.where(mask)[0]
+        if not j.size:
+            return float("nan")
+        i = j[0]
+        return float(t[i] + (t[i + 1] - t[i]) * (dE[i] - dinf) / (dE[i] - dE[i + 1]))
+
+    # dE_max(t) falls through the asymptote (t_down), overshoots to a minimum and comes back
+    # up to it (t_first): the paper's "reached for the first time" is the latter.
+    t_down = crossing((dE[:-1] > dinf) & (dE[1:] <= dinf))
+    t_first = crossing((dE[:-1] < dinf) & (dE[1:] >= dinf) & (t[:-1] > t_down))
+    fig, axes = plt.subplots(2, 1, figsize=(9.5, 7.4), gridspec_kw={"height_ratios": [3, 2]})
+    for ax, lim in ((axes[0], None), (axes[1], (0, 80))):
+        sel = slice(None) if lim is None else (t <= lim[1])
+        ax.plot(t[sel], dE[sel], color=MOTION_COLORS[r["motion"]], lw=0.8,
+                label=r"$\Delta E_{max}(t)$")
+        ax.axhline(dinf, color="k", ls=":", lw=1.1,
+                   label=rf"$\Delta E_{{max}}(\infty)$ = {dinf:.3f} N m (tail estimate)")
+        ax.axvline(t_down, color="0.4", ls=":", lw=1,
+                   label=rf"falls through $\Delta E_{{max}}(\infty)$ at {t_down:.2f} s")
+        ax.axvline(t_first, color="#9467bd", ls="--", lw=1,
+                   label=rf"back up to $\Delta E_{{max}}(\infty)$ at {t_first:.2f} s")
+        ax.axvline(m["t_sep"], color="#d62728", ls="--", lw=1,
+                   label=rf"$t_{{sep}}$ = {m['t_sep']:.2f} s")
+        ax.set_xlabel("time $t$ [s]")
+        ax.set_ylabel(r"$\Delta E_{max}$ [N m]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylim(0, 58)
+    axes[0].legend(fontsize=8, loc="upper right")
+    axes[1].set_ylim(0, 12)
+    axes[1].set_title("zoom: 0-80 s, 0-12 N m", fontsize=9)
+    axes[0].set_title(f"001 Fig. 8: $\\Delta E_{{max}}(t)$ for T = (10, -10) N m "
+                      f"({_motion_label(r)}); {CRAFT_TXT}", fontsize=10)
+    fig.tight_layout()
+    path = _save(fig, out_dir, "001_fig8.png")
+    nums = [Number("t_first_asymptote", "first time dE_max(t) reaches dE_max(inf) (001 sec. 4)",
+                   t_first, "s", "51.34",
+                   note="first return from below, after the overshoot to the minimum at "
+                        "~47.3 s (E-001-F8: the curve first crosses the asymptote at t_down)"),
+            Number("t_down", "first time dE_max(t) falls through dE_max(inf)", t_down, "s"),
+            Number("dE_inf", "asymptote dE_max(inf) (Table 1)", dinf, "N m"),
+            Number("dE_initial", "dE_max(0)", m["dE_max_initial"], "N m")]
+    return Item("001-fig8", "Fig. 8. Convergence of dE_max(t) to its asymptote, T = (10, -10) "
+                "N m", [path], nums,
+                "dE_max(t) over 200 s with the 200 s tail estimate of dE_max(inf), the time it "
+                "first falls through it and the time it first comes back up to it (linear "
+                "interpolation between 0.05 s samples).")
+
+
+# -- Figs. 9 and 10: dE_max(inf) against the Fresnel asymptote --------------------------------
+
+
+def _sweep_curve(torques, x, *, label, kind, fixed):
+    res = runs([(T, 200.0) for T in torques])
+    num = np.array([r["m"]["dE_max_final"] for r in res])
+    spread = np.array([r["m"]["dE_max_final_spread"] for r in res])
+    names = [r["motion"] for r in res]
+    fres = np.asarray(jax.vmap(lambda T: eq.delta_E_max_asymptotic(CRAFT, OMEGA0, T))(
+        jnp.asarray(np.c_[np.asarray(torques), np.zeros(len(torques))])))
+    fast = np.array([n == "fast_recovery" for n in names])
+    both = np.isfinite(num) & np.isfinite(fres)
+    diff = np.abs(num - fres)
+    mad = float(np.mean(diff[both])) if both.any() else float("nan")
+    madf = float(np.mean(diff[both & fast])) if (both & fast).any() else float("nan")
+    return {"label": label, "kind": kind, "fixed": fixed, "x": np.asarray(x, float),
+            "dE_num": num, "dE_spread": spread, "dE_fresnel": fres, "motion_name": names,
+            "eq48_applies": fast & both, "mean_abs_diff_all": mad, "mean_abs_diff_fast": madf,
+            "n_fast": int(fast.sum()),
+            "n_slow": int(sum(n == "slow_recovery" for n in names)),
+            "n_none": int(sum(n == "no_recovery" for n in names))}
+
+
+def _sweep_item(out_dir, curves, *, fig_id, title, name, tags, caption, quick):
+    result = {"inertia": np.array([200.0, 300.0, 400.0]), "spin_rpm": SPIN_RPM, "t_end": 200.0,
+              "curves": curves, "paper_mean_abs_diff": dict(PAPER_MEAN_ABS_DIFF)}
+    fig = plot_polar_sweep(result)
+    fig.suptitle(f"001 {title.split('.')[0]}: " + r"$\Delta E_{max}(\infty)$, numerical "
+                 "(200 s tail estimate) vs Fresnel asymptote eq. (48); " + CRAFT_TXT, fontsize=10)
+    path = _save(fig, out_dir, name)
+    nums = []
+    for c, (sub, tag) in zip(curves, tags, strict=True):
+        p = PAPER_MEAN_ABS_DIFF[c["label"]]
+        nums.append(Number(f"{sub}/mean_abs_diff", f"Fig. {sub}: average |numerical - eq. 48| "
+                           f"({c['label']})", c["mean_abs_diff_all"], "N m", f"{p:.1f}",
+                           errata=tag,
+                           note=f"{len(c['x'])} uniform points, all recovered ones"
+                                f"{' (quick grid)' if quick else ''}; fast-only "
+                                f"{c['mean_abs_diff_fast']:.2f} N m; classes fast/slow/none "
+                                f"{c['n_fast']}/{c['n_slow']}/{c['n_none']}"))
+    return Item(fig_id, title, [path], nums, caption)
+
+
+@_builder
+def build_fig9(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Figs. 9a,b: dE_max(inf), numerical vs eq. 48, for T1 = 20 and 30 N m over T2."""
+    t2 = np.linspace(-50.0, 0.0, 11 if quick else 51)
+    curves = [_sweep_curve([(t1, v) for v in t2], t2, label=f"T1={t1:g}", kind="T2",
+                           fixed=t1) for t1 in (20.0, 30.0)]
+    return _sweep_item(out_dir, curves, fig_id="001-fig9", name="001_fig9.png",
+                       title="Figs. 9. Numerical and analytical dE_max(inf) for T2 in [-50, 0] "
+                             "N m (a: T1 = 20, b: T1 = 30 N m)",
+                       tags=[("9a", "E-001-F9"), ("9b", "E-001-F9")], quick=quick,
+                       caption=f"dE_max(inf): 200 s tail estimate at {len(t2)} values of T2 "
+                               "(points coloured by motion class) against the Fresnel "
+                               "asymptote eq. (48) (dashed).")
+
+
+@_builder
+def build_fig10(out_dir, *, quick=False, progress=False) -> Item:
+    """001 Figs. 10a,b: dE_max(inf), numerical vs eq. 48, for |T| = 30 and 16 N m over
+    alpha in [-70, 0] deg."""
+    al = np.linspace(-70.0, 0.0, 11 if quick else 71)
+    curves = []
+    for mag in (30.0, 16.0):
+        T = [(mag * math.cos(math.radians(a)), mag * math.sin(math.radians(a))) for a in al]
+        curves.append(_sweep_curve(T, al, label=f"|T|={mag:g}", kind="polar", fixed=mag))
+    return _sweep_item(out_dir, curves, fig_id="001-fig10", name="001_fig10.png",
+                       title="Figs. 10. Analytical and numerical dE_max(inf) under varying "
+                             "torque angle alpha (a: |T| = 30, b: |T| = 16 N m)",
+                       tags=[("10a", "E-001-F10"), ("10b", "E-001-F10")], quick=quick,
+                       caption=f"dE_max(inf): 200 s tail estimate at {len(al)} angles alpha "
+                               "(points coloured by motion class) against eq. (48) (dashed); "
+                               "no recovery at alpha = 0 for |T| = 16 N m < T*.")
+
+
+ITEMS = {
+    "001-table1": build_table1,
+    "001-table2": build_table2,
+    "001-fig1": build_fig1,
+    "001-fig2": build_fig2,
+    "001-fig3": build_fig3,
+    "001-fig4": build_fig4,
+    "001-fig5": build_fig5,
+    "001-fig6": build_fig6,
+    "001-fig7": build_fig7,
+    "001-fig8": build_fig8,
+    "001-fig9": build_fig9,
+    "001-fig10": build_fig10,
+}
+
+
+def cli_main(item_id: str, argv=None) -> int:
+    """The experiments/repro_001_*.py scripts: ``--out DIR`` (default docs/reproduce),
+    ``--quick``; prints the item's numbers. The caller enables float64."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=f"reproduce {item_id}")
+    ap.add_argument("--out", default=os.path.join("docs", "reproduce"))
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    item = ITEMS[item_id](a.out, quick=a.quick, progress=True)
+    print(f"{item.id}: {item.title}")
+    print(f"  {'key':<28} {'published':>10} {'computed':>12} {'unit':<7} status  errata")
+    for n in item.numbers:
+        pub = "" if n.published is None else n.published
+        print(f"  {n.key:<28} {pub:>10} {n.computed:>12.6g} {n.unit:<7} {n.status:<9} "
+              f"{n.errata or ''}")
+    print(f"  wrote {', '.join(item.paths)} ({time.perf_counter() - t0:.1f} s)")
+    return 0 if all(n.status != "UNEXPLAINED" for n in item.numbers) else 1

@@ -1,0 +1,78 @@
+"""001 reproduction builders (flatspin_jax.reproduce.paper001) in quick mode: every item
+writes non-empty PNGs, every published number is within its printed precision or carries
+an errata tag, and Tables 1-2 agree with the published values."""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+from flatspin_jax.reproduce import paper001  # noqa: E402
+
+PAPER_ORDER = ["001-table1", "001-table2", "001-fig1", "001-fig2", "001-fig3", "001-fig4",
+               "001-fig5", "001-fig6", "001-fig7", "001-fig8", "001-fig9", "001-fig10"]
+
+
+@pytest.fixture(scope="module")
+def items(quick_reproduction):
+    """This paper's items of the shared quick reproduction (conftest.py)."""
+    return {k: v for k, v in quick_reproduction["items"].items() if k.startswith("001-")}
+
+
+def test_items_in_paper_order():
+    assert list(paper001.ITEMS) == PAPER_ORDER
+
+
+def test_pngs_written(items):
+    for k, item in items.items():
+        assert item.id == k and item.paths, k
+        for p in item.paths:
+            assert p.endswith(".png") and os.path.getsize(p) > 5000, p
+
+
+def test_no_unexplained_numbers(items):
+    for item in items.values():
+        bad = [(n.key, n.published, n.computed) for n in item.numbers
+               if n.status == "UNEXPLAINED"]
+        assert not bad, (item.id, bad)
+        assert all(n.errata is None or n.errata.startswith("E-001-") for n in item.numbers)
+
+
+def _by_key(item):
+    return {n.key: n for n in item.numbers}
+
+
+def test_table1_against_published(items):
+    nums = _by_key(items["001-table1"])
+    for col, spec in paper001.TABLE1.items():
+        for (key, _), printed in zip(paper001._EV_ROWS, spec["times"], strict=True):
+            n = nums[f"{col}/{key}"]
+            assert n.published == printed and n.status == "ok", (col, key, n.computed)
+        for key, _ in paper001._EV_ROWS:
+            assert nums[f"{col}/w1@{key}"].status == "ok", (col, key)
+        assert nums[f"{col}/dE_initial"].status == "ok"
+        assert nums[f"{col}/dE_final"].status == "ok"
+        # t_s: the asymptotic secular line misses the printed digit (proposed E-001-T1-ts)
+        assert abs(nums[f"{col}/t_s"].deviation) < 0.005
+
+
+def test_table2_against_published(items):
+    nums = _by_key(items["001-table2"])
+    for a in paper001.QUICK_TABLE2_ROWS:
+        (T1, T2), tmin, tsep, tw3, dE = paper001.TABLE2[a]
+        for q, printed in (("T1", T1), ("T2", T2), ("t_min", tmin), ("t_sep", tsep),
+                           ("t_w3", tw3), ("dE", dE)):
+            n = nums[f"{a:g}/{q}"]
+            assert n.published == printed
+            tag = "E-001-T2-dE" if q == "dE" else paper001.TABLE2_ERRATA.get((a, q))
+            if tag is None:
+                assert n.status == "ok", (a, q, n.computed)
+            else:
+                assert n.errata == tag
+    # rows whose times reproduce: within one unit of the printed digit
+    assert abs(nums["50.5/t_sep"].computed - 29.10) <= 0.01
+    assert abs(nums["70/t_w3"].computed - 180.0) <= 1.0
