@@ -51,3 +51,24 @@ def test_residual_search_rejects_bad_magnitude(paper_craft):
         residual_search(paper_craft, fs.flat_spin(spin_rpm=5.0), -1.0)
     with pytest.raises(ValueError, match="magnitude"):
         residual_search(paper_craft, fs.flat_spin(spin_rpm=5.0), math.nan)
+
+
+def test_forward_mode_gradient_of_the_searches_matches_central_differences(paper_craft):
+    # The thruster, burn, Pareto and robust searches take their gradient through
+    # _adam.forward_grad (forward mode through the solve); check it against central
+    # differences of the plain (reverse-mode options) metric.
+    from flatspin_jax.design._adam import FORWARD, forward_grad
+
+    w0 = fs.flat_spin(spin_rpm=5.0)
+
+    def dE(x, opts):
+        return fs.recovery_metrics(paper_craft, w0, fs.polar_torque(
+            16.0, -jnp.deg2rad(x[0]), jnp.deg2rad(x[1])), options=opts).dE_max_final
+
+    g = jax.jit(jax.grad(forward_grad(lambda x, _d: dE(x, FORWARD))))(
+        jnp.array([48.0, 3.0]), None)
+    f = jax.jit(lambda x: dE(x, fs.SolverOptions()))
+    h = 1e-3  # deg
+    fd = [(float(f(jnp.array([48.0, 3.0]) + h * e)) - float(f(jnp.array([48.0, 3.0]) - h * e)))
+          / (2 * h) for e in np.eye(2)]
+    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-4)
