@@ -144,3 +144,20 @@ def test_bad_inputs_raise(paper_craft, w0, thruster):
     weak = Thruster((0.0, 0.0, L), 1.0, NOMINAL, cone_half_angle_deg=30.0)
     with pytest.raises(ValueError, match="no fast recovery"):
         thruster_search(paper_craft, w0, weak, n_grid=7)
+
+
+@pytest.mark.slow
+def test_face_search_stays_on_the_face_and_beats_the_centre(paper_craft, w0, thruster):
+    # The position on a face is searched with the tilt: the answer must lie on the face
+    # rectangle, make T = r x F d (numpy), recover fast and be no worse than the face
+    # centre with the best tilt there (the centre r = (0, 0, 0.8) m is the thruster of
+    # the symmetric test, whose optimum is alpha = -50.80 deg, 1.1251 N m).
+    face = fs.Face("+z", 0.8, (0.15, 0.15))
+    r = thruster_search(paper_craft, w0, thruster, face=face, n_grid=7, n_starts=2,
+                        max_steps=60, tol_deg=1e-2)
+    pos = np.asarray(r.position)
+    assert pos[2] == pytest.approx(0.8) and np.all(np.abs(pos[:2]) <= 0.15 + 1e-12)
+    d = np.asarray(r.direction)
+    np.testing.assert_allclose(r.torque, np.cross(pos, F * d), atol=1e-9)
+    assert r.motion == "fast_recovery"
+    assert r.dE_max_final <= 1.1251 * (1 + 2e-3)
