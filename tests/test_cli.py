@@ -150,3 +150,21 @@ def test_sensitivity_json(capsys):
     t1 = p["table"]["T1_star"]
     assert t1["Omega0"]["elasticity"] == pytest.approx(2.0, abs=1e-8)
     assert sum(t1[k]["elasticity"] for k in "ABC") == pytest.approx(1.0, abs=1e-8)
+
+
+def test_reproduce_cli_one_item(tmp_path, capsys):
+    # One cheap item through the command: report.md / report.json written, counts printed.
+    rc = main(["reproduce", "--paper", "beyond", "--only", "beyond-inertial", "--out",
+               str(tmp_path), "--json"])
+    assert rc == 0
+    r = json.loads(capsys.readouterr().out)
+    assert [i["id"] for i in r["items"]] == ["beyond-inertial"]
+    assert r["summary"]["UNEXPLAINED"] == 0
+    assert (tmp_path / "report.md").stat().st_size > 500
+    assert (tmp_path / "beyond_inertial_attitude.png").stat().st_size > 10_000
+
+
+def test_reproduce_cli_unknown_item_exits_2(tmp_path, capsys):
+    assert main(["reproduce", "--paper", "beyond", "--only", "no-such-item", "--out",
+                 str(tmp_path)]) == 2
+    assert "no item named" in capsys.readouterr().err
