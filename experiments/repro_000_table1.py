@@ -9,7 +9,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)  # a script owns its process
 
-from flatspin_jax.reproduce.paper000 import run_item_cli  # noqa: E402
+from flatspin_jax.reproduce.report import run_item_cli  # noqa: E402
 
 if __name__ == "__main__":
-    sys.exit(run_item_cli("000-table1"))
+    sys.exit(run_item_cli("000-table1", sys.argv[1:]))

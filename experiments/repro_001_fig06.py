@@ -9,7 +9,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)  # a script owns its process
 
-from flatspin_jax.reproduce.paper001 import cli_main  # noqa: E402
+from flatspin_jax.reproduce.report import run_item_cli  # noqa: E402
 
 if __name__ == "__main__":
-    sys.exit(cli_main("001-fig6", sys.argv[1:]))
+    sys.exit(run_item_cli("001-fig6", sys.argv[1:]))

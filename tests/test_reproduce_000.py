@@ -1,6 +1,6 @@
 """Paper 000 reproduction items (flatspin_jax.reproduce.paper000), all built once in quick
 mode: every PNG is written, no number deviates without an ERRATA.md tag, and Table 1 matches
-the published values of experiments/reproduce_tables.py / tests/test_analytic_000.py (rows
+the published values (typed again here, as in tests/test_analytic_000.py; rows
 C/D and 2A's Omega_c^2 explained by E-000-T1-w10 and E-000-T1-CD)."""
 
 import os
@@ -52,7 +52,7 @@ def test_errata_tags_exist(items):
                 assert n.errata in known, (item.id, n.key, n.errata)
 
 
-TABLE1 = {  # experiments/reproduce_tables.py: (u0 deg, Omega_c^2, T1* N m, u* deg)
+TABLE1 = {  # 000 Table 1 as printed: (u0 deg, Omega_c^2, T1* N m, u* deg)
     "flat": (90.0, 0.05832, 16.22, 23.22),
     "1A": (73.45, 0.06253, 18.98, 30.95),
     "1B": (106.55, 0.05032, 11.47, 16.12),

@@ -40,7 +40,7 @@ from ..analytic import minor_axis as ma
 from ..states import NUTATION_CASES, rpm_to_rad_s
 from .common import Item, Number, timed
 
-__all__ = ["ITEMS", "run_item_cli"] + [
+__all__ = ["ITEMS"] + [
     "build_table1", "build_fig3", "build_fig4", "build_fig5", "build_fig6", "build_fig8",
     "build_fig10", "build_fig11", "build_fig12", "build_fig13", "build_fig14", "build_fig15",
     "build_figA1",
@@ -1395,25 +1395,3 @@ ITEMS = {
     "000-figA1": build_figA1,
 }
 
-
-def run_item_cli(item_id: str, argv=None) -> int:
-    """Command line of the ``experiments/repro_000_*.py`` scripts: build one item into
-    ``--out`` (default docs/reproduce), ``--quick`` for the small grids; print its numbers.
-    The caller enables float64 before importing flatspin_jax."""
-    import argparse
-
-    ap = argparse.ArgumentParser(description=f"Reproduce {item_id} of paper 000.")
-    ap.add_argument("--out", default="docs/reproduce", help="output folder for the PNG")
-    ap.add_argument("--quick", action="store_true", help="small grids and horizons")
-    args = ap.parse_args(argv)
-    item = ITEMS[item_id](args.out, quick=args.quick, progress=True)
-    print(f"{item.id}: {item.title}  ({item.seconds:.1f} s)")
-    for p in item.paths:
-        print(f"  wrote {p}")
-    print(f"  {'key':<22} {'published':>10} {'computed':>14} {'unit':<10} status")
-    for n in item.numbers:
-        pub = n.published if n.published is not None else "-"
-        tag = f" [{n.errata}]" if n.errata and n.status != "ok" else ""
-        print(f"  {n.key:<22} {pub:>10} {n.computed:>14.6g} {n.unit:<10} {n.status}{tag}")
-    bad = [n.key for n in item.numbers if n.status == "UNEXPLAINED"]
-    return 1 if bad else 0

@@ -21,7 +21,6 @@ from __future__ import annotations
 import functools
 import math
 import os
-import time
 
 import equinox as eqx
 import jax
@@ -40,7 +39,7 @@ from ..zonemap import zone_map
 from .common import Item, Number, timed
 from .common import printed_tolerance as common_tol
 
-__all__ = ["ITEMS", "runs", "cli_main"] + [
+__all__ = ["ITEMS", "runs"] + [
     f"build_{n}" for n in ("table1", "table2", "fig1", "fig2", "fig3", "fig4", "fig5",
                            "fig6", "fig7", "fig8", "fig9", "fig10")]
 
@@ -872,23 +871,3 @@ ITEMS = {
     "001-fig10": build_fig10,
 }
 
-
-def cli_main(item_id: str, argv=None) -> int:
-    """The experiments/repro_001_*.py scripts: ``--out DIR`` (default docs/reproduce),
-    ``--quick``; prints the item's numbers. The caller enables float64."""
-    import argparse
-
-    ap = argparse.ArgumentParser(description=f"reproduce {item_id}")
-    ap.add_argument("--out", default=os.path.join("docs", "reproduce"))
-    ap.add_argument("--quick", action="store_true")
-    a = ap.parse_args(argv)
-    t0 = time.perf_counter()
-    item = ITEMS[item_id](a.out, quick=a.quick, progress=True)
-    print(f"{item.id}: {item.title}")
-    print(f"  {'key':<28} {'published':>10} {'computed':>12} {'unit':<7} status  errata")
-    for n in item.numbers:
-        pub = "" if n.published is None else n.published
-        print(f"  {n.key:<28} {pub:>10} {n.computed:>12.6g} {n.unit:<7} {n.status:<9} "
-              f"{n.errata or ''}")
-    print(f"  wrote {', '.join(item.paths)} ({time.perf_counter() - t0:.1f} s)")
-    return 0 if all(n.status != "UNEXPLAINED" for n in item.numbers) else 1
