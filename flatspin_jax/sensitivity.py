@@ -74,6 +74,14 @@ _THRUSTER_LEGEND = ("Elasticities: d ln y / d ln x for A, B, C, Omega0, F; (dy/d
                     "for r_x, r_y, r_z; (dy/d deg) / y for tilt_a, tilt_b.")
 
 
+def _entry(derivative: float, scale: float, value: float) -> dict:
+    """One table cell: the derivative and the elasticity derivative * scale / value (NaN
+    where the value is 0 or not finite: not a relative quantity there)."""
+    ok = math.isfinite(value) and value != 0.0 and math.isfinite(derivative)
+    return {"derivative": derivative,
+            "elasticity": derivative * scale / value if ok else math.nan}
+
+
 def critical_torque_of(theta):
     """T1* [N m] as a function of theta = (A, B, C, Omega0) (000 eqs. 25-27)."""
     craft = Spacecraft(theta[0], theta[1], theta[2])
@@ -162,8 +170,7 @@ def sensitivity_table(craft: Spacecraft, Omega0, torque, *, t_end: float = 200.0
                 scale = mag
             else:
                 scale = float(params[p])
-            ok = math.isfinite(yv) and yv != 0.0 and math.isfinite(dv)
-            out[p] = {"derivative": dv, "elasticity": dv * scale / yv if ok else math.nan}
+            out[p] = _entry(dv, scale, yv)
         table[name] = out
     table["_values"] = {**{k: float(v) for k, v in values.items()},
                         **{k: float(v) for k, v in params.items()}}
@@ -279,8 +286,7 @@ def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
                 scale = r_norm
             else:
                 scale = float(params[p])
-            ok = math.isfinite(yv) and yv != 0.0 and math.isfinite(dv)
-            out[p] = {"derivative": dv, "elasticity": dv * scale / yv if ok else math.nan}
+            out[p] = _entry(dv, scale, yv)
         table[name] = out
     table["_values"] = {**values, **{k: float(v) for k, v in params.items()},
                         "T1": float(T[0]), "T2": float(T[1]), "T3": float(T[2])}

@@ -69,8 +69,13 @@ def test_robustness_sensitivity_figures(design):
     r, out = design
     rob = r["robust"]
     assert rob["samples"]["n"] == 2
-    rd = rob["recommended_under_uncertainty"]
-    assert rd["dE_worst"] >= rd["dE_expected"] - 1e-12
+    rd, ro = rob["recommended_under_uncertainty"], rob["robust_optimum"]
+    assert rd["fast_fraction"] in (0.0, 0.5, 1.0)  # two samples
+    # The robust tilt reaches the best fast fraction of the cone and, among directions with
+    # it, the least expected residual: never worse than the recommended direction there.
+    assert ro["fast_fraction"] >= rd["fast_fraction"]
+    if rd["fast_fraction"] == ro["fast_fraction"]:
+        assert ro["dE_expected"] <= rd["dE_expected"] + 1e-9
     assert len(r["top_sensitivities"]) == 6
     assert {"metric", "parameter", "elasticity"} <= set(r["top_sensitivities"][0])
     for name in ("trajectory", "landscape"):
