@@ -76,7 +76,7 @@ def case_torque(alpha_deg=ALPHA_DEG):
 
 
 def scipy_dE_final(T, rtol=RTOL, atol=ATOL, tail_fraction=0.3, samples=768):
-    """dE_max(inf) [N m] with DOP853 and the estimator of flatspin_jax.events written out:
+    """dE_max(inf) [N m] with DOP853 and the estimator of flatspin_jax.recovery.events written out:
     on the tail window, alpha_c = alpha + (m2 w3 - m3 w2) / (alpha w1), dE_c = (BC/2A)
     alpha_c^2, then the intercept of the least-squares line dE_c = dE_inf + c / w1^2."""
     from scipy.integrate import solve_ivp
@@ -186,8 +186,8 @@ def main(argv=None):
     import jax.numpy as jnp
 
     import flatspin_jax as fs
-    from flatspin_jax.events import recovery_metrics
-    from flatspin_jax.simulate import SolverOptions
+    from flatspin_jax.recovery.events import recovery_metrics
+    from flatspin_jax.recovery.simulate import SolverOptions
 
     log(f"bench_design: flatspin_jax {fs.__version__}; {machine_info()}")
     log(f"load average at start {os.getloadavg()} (other processes may share the cores)")

@@ -1,10 +1,10 @@
 """Zone-map benchmark (issue 3): classes and t_sep over the (T1, T2) torque grid of the paper
 craft, timed in one run on the same cells for
 
-  (a) flatspin_jax.taylor.classify_batch  (the batch engine; compile timed separately),
+  (a) flatspin_jax.batch.taylor.classify_batch  (the batch engine; compile timed separately),
   (b) scipy solve_ivp DOP853 in a loop    (a random subset, extrapolated),
   (c) jax.vmap of a diffrax Tsit5 + PIDController solve with saved-step event detection
-      (flatspin_jax.events.recovery_metrics with Tsit5; a subset, extrapolated),
+      (flatspin_jax.recovery.events.recovery_metrics with Tsit5; a subset, extrapolated),
   (d) heyoka's Taylor integrator with its event detection (a process per core),
 
 and checks every engine's classes and t_sep against a DOP853 reference (rtol 1e-12,
@@ -157,8 +157,8 @@ def run_heyoka(cells, pool):
 
 
 def run_taylor(cells, tol, repeats):
-    from flatspin_jax.body import Spacecraft
-    from flatspin_jax.taylor import classify_batch
+    from flatspin_jax.batch.taylor import classify_batch
+    from flatspin_jax.physics.body import Spacecraft
 
     craft = Spacecraft(A, B, C)
     w0 = np.array([0.0, 0.0, W0])
@@ -180,10 +180,10 @@ def run_diffrax(cells, rtol, atol, max_steps):
     import jax
     import jax.numpy as jnp
 
-    from flatspin_jax.body import Spacecraft
-    from flatspin_jax.classify import motion_code
-    from flatspin_jax.events import recovery_metrics
-    from flatspin_jax.simulate import SolverOptions
+    from flatspin_jax.physics.body import Spacecraft
+    from flatspin_jax.recovery.classify import motion_code
+    from flatspin_jax.recovery.events import recovery_metrics
+    from flatspin_jax.recovery.simulate import SolverOptions
 
     craft = Spacecraft(A, B, C)
     opts = SolverOptions(solver=diffrax.Tsit5(), rtol=rtol, atol=atol, max_steps=max_steps)

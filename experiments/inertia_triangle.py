@@ -21,8 +21,8 @@ jax.config.update("jax_enable_x64", True)  # a script owns its process
 
 import numpy as np  # noqa: E402
 
-from flatspin_jax.plots import plot_inertia_triangle  # noqa: E402
-from flatspin_jax.studies import inertia_triangle, write_study  # noqa: E402
+from flatspin_jax.app.plots import plot_inertia_triangle  # noqa: E402
+from flatspin_jax.app.studies import inertia_triangle, write_study  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -21,9 +21,9 @@ jax.config.update("jax_enable_x64", True)  # a script owns its process
 
 import numpy as np  # noqa: E402
 
-from flatspin_jax.body import Spacecraft  # noqa: E402
-from flatspin_jax.plots import plot_phase_sweep  # noqa: E402
-from flatspin_jax.studies import phase_sweep, write_study  # noqa: E402
+from flatspin_jax.app.plots import plot_phase_sweep  # noqa: E402
+from flatspin_jax.app.studies import phase_sweep, write_study  # noqa: E402
+from flatspin_jax.physics.body import Spacecraft  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CASES = {0.0: "A", 90.0: "C", 180.0: "B", 270.0: "D"}

@@ -186,8 +186,8 @@ def _setup_jax():
 
 
 def _craft_and_state(args):
-    from .body import Spacecraft
-    from .states import explicit_state, flat_spin
+    from .physics.body import Spacecraft
+    from .physics.states import explicit_state, flat_spin
 
     try:
         craft = Spacecraft(*args.inertia)
@@ -205,7 +205,7 @@ def _craft_and_state(args):
             raise CLIError("--spin-rpm: spin rate is zero: there is no flat spin to recover")
         omega0 = flat_spin(spin_rpm=abs(rpm), axis=1 if rpm > 0 else -1)
         label = f"pure flat spin {abs(rpm):g} rpm about {'+' if rpm > 0 else '-'}z"
-    from .body import delta_E_sep
+    from .physics.body import delta_E_sep
 
     if not float(delta_E_sep(craft, omega0)) > 0:
         raise CLIError(
@@ -235,7 +235,7 @@ def critical_report(craft, omega0) -> dict:
     import jax.numpy as jnp
 
     from .analytic import minor_axis
-    from .body import delta_E_max, h_squared
+    from .physics.body import delta_E_max, h_squared
 
     T1_star, u_star = minor_axis.critical_torque(craft, omega0)
     omega0 = jnp.asarray(omega0)
@@ -288,7 +288,7 @@ _EVENT_KEYS = ["t_first_min_w1", "w1_first_min", "t_sep", "w1_at_sep", "t_w3_zer
 
 
 def _options_for(t_end: float):
-    from .simulate import SolverOptions
+    from .recovery.simulate import SolverOptions
 
     # Steps grow ~ t^2 after recovery (w1 grows linearly, the nutation frequency with it).
     steps = int(min(2_000_000, 8192 * max(1.0, (t_end / 200.0) ** 2)))
@@ -299,9 +299,9 @@ def simulate_report(craft, omega0, torque, t_end: float):
     """Run one recovery; return (json payload, metrics, trajectory)."""
     import jax
 
-    from .classify import motion_name
-    from .events import metrics_from_trajectory
-    from .simulate import simulate
+    from .recovery.classify import motion_name
+    from .recovery.events import metrics_from_trajectory
+    from .recovery.simulate import simulate
 
     t0 = time.perf_counter()
     traj = simulate(craft, omega0, torque, t_end=t_end, options=_options_for(t_end))
@@ -362,8 +362,8 @@ def _plot(traj, craft, p: dict, path: str, title: str):
     import jax.numpy as jnp
     import numpy as np
 
-    from .body import delta_E_max
-    from .plots import plot_recovery
+    from .app.plots import plot_recovery
+    from .physics.body import delta_E_max
 
     ts = jnp.linspace(0.0, p["t_end"], 6000)
     ys = jax.vmap(traj.evaluate)(ts)
@@ -444,7 +444,7 @@ def cmd_optimize(args) -> int:
         if args.plot:
             import matplotlib.pyplot as plt
 
-            from .plots import plot_pareto
+            from .app.plots import plot_pareto
 
             plt.close(plot_pareto(pf, path=args.plot))
     else:
@@ -478,7 +478,7 @@ def cmd_optimize(args) -> int:
 def cmd_sensitivity(args) -> int:
     import jax.numpy as jnp
 
-    from .sensitivity import format_sensitivity_table, sensitivity_table
+    from .design.sensitivity import format_sensitivity_table, sensitivity_table
 
     torque = _torque_arg(args.torque)
     craft, omega0, label = _craft_and_state(args)
@@ -501,7 +501,7 @@ _DESIGN_FLAGS = {"inertia": "inertia", "spin_rpm": "spin_rpm", "position": "posi
 
 
 def cmd_design(args) -> int:
-    from .design_job import DesignConfig, design_lines, run_design
+    from .app.design_job import DesignConfig, design_lines, run_design
 
     overrides = {field: getattr(args, flag) for flag, field in _DESIGN_FLAGS.items()
                  if getattr(args, flag) is not None}
@@ -513,8 +513,8 @@ def cmd_design(args) -> int:
             cfg = DesignConfig.from_file(args.config, **overrides)
         else:
             cfg = DesignConfig(**overrides)
-        from .body import Spacecraft
-        from .torque import Thruster
+        from .physics.body import Spacecraft
+        from .physics.torque import Thruster
 
         Spacecraft(*cfg.inertia)
         Thruster(cfg.position_m, cfg.force_n, cfg.nominal_direction,
@@ -643,7 +643,7 @@ def cmd_zones(args) -> int:
     args.omega0 = None
     craft, omega0, label = _craft_and_state(args)
 
-    from . import zonemap
+    from .batch import zonemap
 
     try:
         if points is not None:
@@ -672,7 +672,7 @@ def cmd_zones(args) -> int:
     plot = None
     if points is None:
         plot = args.plot or os.path.join(args.out or ".", "zones.png")
-        from .plots import plot_zone_map
+        from .app.plots import plot_zone_map
 
         fig = plot_zone_map(r, path=plot, label=label)
         import matplotlib.pyplot as plt

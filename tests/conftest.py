@@ -6,7 +6,7 @@ jax.config.update("jax_enable_x64", True)
 
 import pytest  # noqa: E402
 
-from flatspin_jax.body import Spacecraft  # noqa: E402
+from flatspin_jax.physics.body import Spacecraft  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -10,9 +10,9 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from flatspin_jax.body import Spacecraft  # noqa: E402
-from flatspin_jax.states import flat_spin  # noqa: E402
-from flatspin_jax.sweep import run_sweep  # noqa: E402
+from flatspin_jax.batch.sweep import run_sweep  # noqa: E402
+from flatspin_jax.physics.body import Spacecraft  # noqa: E402
+from flatspin_jax.physics.states import flat_spin  # noqa: E402
 
 
 def grid(n):

@@ -17,8 +17,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, minimize_scalar
 
 from flatspin_jax.analytic import minor_axis as ma
-from flatspin_jax.body import Spacecraft, energy, h_squared, nutation_angle_x
-from flatspin_jax.states import nutated_state, nutation_case
+from flatspin_jax.physics.body import Spacecraft, energy, h_squared, nutation_angle_x
+from flatspin_jax.physics.states import nutated_state, nutation_case
 
 H0 = 400.0 * 5 * 2 * math.pi / 60  # C * 5 rpm = 209.44 N m s (000 eq. 24)
 OMEGA0 = H0 / 400.0  # 5 rpm [rad/s]

@@ -16,9 +16,9 @@ import pytest
 import scipy.special
 from scipy.integrate import quad, solve_ivp
 
-from flatspin_jax import body
 from flatspin_jax.analytic import equatorial as eq
-from flatspin_jax.dynamics import euler_rates
+from flatspin_jax.physics import body
+from flatspin_jax.physics.dynamics import euler_rates
 
 OMEGA0 = 0.5235987756  # 5 rpm [rad/s]
 INERTIA = np.array([200.0, 300.0, 400.0])

@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 import flatspin_jax as fs
-from flatspin_jax.attitude import quaternion_to_matrix, simulate_attitude
+from flatspin_jax.recovery.attitude import quaternion_to_matrix, simulate_attitude
 
 
 def test_quaternion_matrix_matches_scipy():

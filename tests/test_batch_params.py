@@ -20,13 +20,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flatspin_jax import sweep
-from flatspin_jax.body import Spacecraft
-from flatspin_jax.classify import motion_code
-from flatspin_jax.events import recovery_metrics
-from flatspin_jax.states import nutation_case
-from flatspin_jax.sweep import run_sweep
-from flatspin_jax.taylor import classify_batch
+from flatspin_jax.batch import sweep
+from flatspin_jax.batch.sweep import run_sweep
+from flatspin_jax.batch.taylor import classify_batch
+from flatspin_jax.physics.body import Spacecraft
+from flatspin_jax.physics.states import nutation_case
+from flatspin_jax.recovery.classify import motion_code
+from flatspin_jax.recovery.events import recovery_metrics
 
 W0 = 5.0 * 2.0 * math.pi / 60.0
 CRAFTS = [(200.0, 300.0, 400.0), (150.0, 320.0, 400.0), (300.0, 350.0, 420.0)]

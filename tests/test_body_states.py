@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flatspin_jax.body import (
+from flatspin_jax.physics.body import (
     Spacecraft,
     delta_E_max,
     delta_E_min,
@@ -17,8 +17,8 @@ from flatspin_jax.body import (
     nutation_angle_x,
     nutation_angle_z,
 )
-from flatspin_jax.states import explicit_state, flat_spin, nutated_state, nutation_case
-from flatspin_jax.torque import constant_torque, polar_torque, torque_polar_angles
+from flatspin_jax.physics.states import explicit_state, flat_spin, nutated_state, nutation_case
+from flatspin_jax.physics.torque import constant_torque, polar_torque, torque_polar_angles
 
 RPM5 = 5 * 2 * math.pi / 60
 

@@ -17,7 +17,7 @@ from scipy.integrate import solve_ivp
 
 import flatspin_jax as fs
 from flatspin_jax.design.burn import burn_metrics, burn_search, burn_trajectory
-from flatspin_jax.torque import Thruster
+from flatspin_jax.physics.torque import Thruster
 
 INERTIA = (200.0, 300.0, 400.0)
 NU_MAX = 5.0  # deg

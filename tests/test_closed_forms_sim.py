@@ -13,11 +13,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flatspin_jax.body import Spacecraft, delta_E_max, delta_E_sep, energy, h_squared
-from flatspin_jax.classify import motion_name
-from flatspin_jax.events import recovery_metrics
-from flatspin_jax.simulate import SolverOptions, simulate
-from flatspin_jax.states import flat_spin, nutation_case
+from flatspin_jax.physics.body import Spacecraft, delta_E_max, delta_E_sep, energy, h_squared
+from flatspin_jax.physics.states import flat_spin, nutation_case
+from flatspin_jax.recovery.classify import motion_name
+from flatspin_jax.recovery.events import recovery_metrics
+from flatspin_jax.recovery.simulate import SolverOptions, simulate
 
 try:  # works whether or not tests/ becomes a package
     from . import reference as ref

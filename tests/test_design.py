@@ -23,7 +23,7 @@ def test_residual_optimum_matches_brute_force_scan(paper_craft, result):
     w0 = fs.flat_spin(spin_rpm=5.0)
     scan = jax.jit(jax.vmap(lambda a: fs.recovery_metrics(
         paper_craft, w0, fs.polar_torque(16.0, -jnp.deg2rad(a)))))(jnp.asarray(grid))
-    fast = np.asarray(fs.motion_code(scan)) == fs.classify.FAST_RECOVERY
+    fast = np.asarray(fs.motion_code(scan)) == fs.FAST_RECOVERY
     dE = np.where(fast, np.asarray(scan.dE_max_final), np.inf)
     i = int(np.argmin(dE))
     assert 0 < i < len(grid) - 1  # an interior minimum of the scan

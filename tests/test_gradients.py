@@ -13,11 +13,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flatspin_jax.body import Spacecraft
-from flatspin_jax.events import recovery_metrics
-from flatspin_jax.simulate import SolverOptions, simulate
-from flatspin_jax.states import flat_spin
-from flatspin_jax.torque import constant_torque
+from flatspin_jax.physics.body import Spacecraft
+from flatspin_jax.physics.states import flat_spin
+from flatspin_jax.physics.torque import constant_torque
+from flatspin_jax.recovery.events import recovery_metrics
+from flatspin_jax.recovery.simulate import SolverOptions, simulate
 
 OMEGA0 = flat_spin(spin_rpm=5.0)
 DEFAULT = SolverOptions()

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import flatspin_jax as fs
-from flatspin_jax.classify import FAST_RECOVERY
+from flatspin_jax.batch.taylor import classify_batch
 from flatspin_jax.design import min_torque_search
-from flatspin_jax.taylor import classify_batch
+from flatspin_jax.recovery.classify import FAST_RECOVERY
 
 W0 = fs.flat_spin(spin_rpm=5.0)
 

@@ -20,11 +20,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flatspin_jax.body import Spacecraft
-from flatspin_jax.classify import motion_name
-from flatspin_jax.events import recovery_metrics
-from flatspin_jax.simulate import simulate
-from flatspin_jax.states import flat_spin
+from flatspin_jax.physics.body import Spacecraft
+from flatspin_jax.physics.states import flat_spin
+from flatspin_jax.recovery.classify import motion_name
+from flatspin_jax.recovery.events import recovery_metrics
+from flatspin_jax.recovery.simulate import simulate
 
 try:  # works whether or not tests/ becomes a package
     from . import reference as ref

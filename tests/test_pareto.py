@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import flatspin_jax as fs
-from flatspin_jax.classify import FAST_RECOVERY
 from flatspin_jax.design.pareto import non_dominated, pareto_front
+from flatspin_jax.recovery.classify import FAST_RECOVERY
 
 W0 = fs.flat_spin(spin_rpm=5.0)
 MAGS = (13.5, 16.0, 24.0)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import flatspin_jax as fs
-from flatspin_jax.body import h_squared, nutation_angle_z
-from flatspin_jax.classify import FAST_RECOVERY
 from flatspin_jax.design.robust import robust_objective, robust_search, uncertainty_samples
+from flatspin_jax.physics.body import h_squared, nutation_angle_z
+from flatspin_jax.recovery.classify import FAST_RECOVERY
 
 W0 = fs.flat_spin(spin_rpm=5.0)
 MAG = 16.0

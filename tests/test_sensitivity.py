@@ -15,7 +15,7 @@ import pytest
 from scipy.optimize import brentq
 
 import flatspin_jax as fs
-from flatspin_jax.sensitivity import (
+from flatspin_jax.design.sensitivity import (
     THRUSTER_METRICS,
     THRUSTER_PARAMETERS,
     critical_torque_of,
@@ -24,7 +24,7 @@ from flatspin_jax.sensitivity import (
     thruster_sensitivity_table,
     top_sensitivities,
 )
-from flatspin_jax.torque import Thruster, cone_basis
+from flatspin_jax.physics.torque import Thruster, cone_basis
 
 OMEGA0 = 5.0 * 2.0 * math.pi / 60.0
 TORQUE = (10.0, -10.0, 0.0)
@@ -222,19 +222,31 @@ def test_thruster_derivatives_are_the_chain_rule_of_the_torque_table(table, thru
     dT = {"F": np.array(TORQUE) / FORCE,
           "tilt_a": FORCE * np.cross(LEVER, e1) * deg, "tilt_b": FORCE * np.cross(LEVER, e2) * deg,
           **{f"r_{c}": np.cross(np.eye(3)[i], FORCE * n) for i, c in enumerate("xyz")}}
+    # Tolerance from the numerics: the two tables solve with torques that agree only to
+    # rounding (r x F d(0) against the typed TORQUE), so the adaptive solver may take a
+    # different step sequence. Both solutions are within the global error of the solve,
+    # about n_steps x rtol = 875 x 1e-10 ~ 1e-7 of each quantity's natural scale; allow
+    # 1e-6 of that scale (|y| per unit of the parameter; for the torque parameters at least
+    # the change of y under a 1 deg turn of T), never the rounding one machine happened to
+    # give.
+    tol = 1e-6
     for metric in THRUSTER_METRICS:
         grad_T = np.array([table[metric][c]["derivative"] for c in ("T1", "T2", "T3")])
         row = thruster_table0[metric]
-        scale = abs(table["_values"][metric]) / math.hypot(*TORQUE)  # |y| per unit |T|
+        y = abs(table["_values"][metric])
+        scale = y / math.hypot(*TORQUE)  # |y| per unit |T|
         for p, v in dT.items():
             assert row[p]["derivative"] == pytest.approx(
-                float(v @ grad_T), rel=1e-7, abs=1e-9 * scale), (metric, p)
+                float(v @ grad_T), rel=tol,
+                abs=tol * scale * max(np.linalg.norm(v), math.hypot(*TORQUE) * deg)), (metric, p)
         for p in ("A", "B", "C", "Omega0"):  # the torque is fixed: same partials
-            assert row[p]["derivative"] == pytest.approx(table[metric][p]["derivative"],
-                                                         rel=1e-7), (metric, p)
+            p_scale = y / abs(table["_values"][p]) if p in table["_values"] else None
+            expected = table[metric][p]["derivative"]
+            assert row[p]["derivative"] == pytest.approx(
+                expected, rel=tol, abs=tol * (p_scale or abs(expected))), (metric, p)
         # T is linear in F: the F elasticity is the |T| elasticity
         assert row["F"]["elasticity"] == pytest.approx(
-            table[metric]["magnitude"]["elasticity"], rel=1e-7)
+            table[metric]["magnitude"]["elasticity"], rel=tol, abs=tol)
 
 
 def test_thruster_table_json_format_and_top_sensitivities(table, thruster_table1):

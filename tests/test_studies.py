@@ -1,4 +1,4 @@
-"""flatspin_jax.studies: 000 Table 1 over phase, 001 Table 2 / eq. 48, 000 Fig. A.1."""
+"""flatspin_jax.app.studies: 000 Table 1 over phase, 001 Table 2 / eq. 48, 000 Fig. A.1."""
 
 import json
 
@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from flatspin_jax.analytic.minor_axis import inor_curve
-from flatspin_jax.states import rpm_to_rad_s
-from flatspin_jax.studies import (
+from flatspin_jax.app.studies import (
     TABLE1_T1_STAR,
     inertia_triangle,
     phase_sweep,
     polar_sweep,
     to_jsonable,
 )
+from flatspin_jax.physics.units import rpm_to_rad_s
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The batch engine (flatspin_jax.sweep): chunking against one-shot classify_batch, output
+"""The batch engine (flatspin_jax.batch.sweep): chunking against one-shot classify_batch, output
 files, resume after deletion / interruption, settings mismatch, float32 agreement,
 sharding over 4 forced CPU devices (a subprocess), progress line, input validation.
 Paper craft A, B, C = 200, 300, 400, 5 rpm flat spin about +z, t_end = 200 s, a 12 x 12
@@ -18,12 +18,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import flatspin_jax.sweep as sweep
-from flatspin_jax.body import Spacecraft
-from flatspin_jax.classify import MOTION_NAMES
-from flatspin_jax.states import flat_spin
-from flatspin_jax.sweep import SweepResult, run_sweep
-from flatspin_jax.taylor import classify_batch
+import flatspin_jax.batch.sweep as sweep
+from flatspin_jax.batch.sweep import SweepResult, run_sweep
+from flatspin_jax.batch.taylor import classify_batch
+from flatspin_jax.physics.body import Spacecraft
+from flatspin_jax.physics.states import flat_spin
+from flatspin_jax.recovery.classify import MOTION_NAMES
 
 CRAFT = Spacecraft(200.0, 300.0, 400.0)
 W0 = np.asarray(flat_spin(spin_rpm=5.0))

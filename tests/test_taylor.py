@@ -1,4 +1,4 @@
-"""The Taylor batch classifier (flatspin_jax.taylor) against the diffrax reference path
+"""The Taylor batch classifier (flatspin_jax.batch.taylor) against the diffrax reference path
 (recovery_metrics + motion_code), an independent scipy DOP853 reference (rtol 1e-12) and
 the zone descriptions of 001 (paper craft, 5 rpm flat spin about +z, t_end = 200 s)."""
 
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from reference import reference_events
 
-from flatspin_jax.body import Spacecraft
-from flatspin_jax.classify import FAST_RECOVERY, NO_RECOVERY, SLOW_RECOVERY, motion_code
-from flatspin_jax.events import recovery_metrics
-from flatspin_jax.taylor import classify_batch, taylor_order
+from flatspin_jax.batch.taylor import classify_batch, taylor_order
+from flatspin_jax.physics.body import Spacecraft
+from flatspin_jax.recovery.classify import FAST_RECOVERY, NO_RECOVERY, SLOW_RECOVERY, motion_code
+from flatspin_jax.recovery.events import recovery_metrics
 
 CRAFT = Spacecraft(200.0, 300.0, 400.0)
 A, B, C = 200.0, 300.0, 400.0

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 import flatspin_jax as fs
-from flatspin_jax.classify import FAST_RECOVERY
 from flatspin_jax.design.thruster import cone_landscape, thruster_search
-from flatspin_jax.torque import Thruster
+from flatspin_jax.physics.torque import Thruster
+from flatspin_jax.recovery.classify import FAST_RECOVERY
 
 L, F = 0.8, 20.0  # F L = 16 N m
 NOMINAL = (-1.0, -1.0, 0.0)

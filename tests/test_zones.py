@@ -1,7 +1,7 @@
 """The zone map of 001 Fig. 2: the paper's zone descriptions, a DOP853 reference, the CLI.
 
 Every engine call here has 256 cells (a 16 x 16 grid, or a point list padded to 256 by
-:mod:`flatspin_jax.zonemap`), so the lane loop compiles once for the whole file.
+:mod:`flatspin_jax.batch.zonemap`), so the lane loop compiles once for the whole file.
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import pytest
 from reference import PAPER_INERTIA, RTOL, dE_sep, euler_rhs, flat_spin_state
 from scipy.integrate import solve_ivp
 
-from flatspin_jax import zonemap
 from flatspin_jax.analytic import equatorial, minor_axis
+from flatspin_jax.batch import zonemap
 from flatspin_jax.cli import main
-from flatspin_jax.states import flat_spin
+from flatspin_jax.physics.states import flat_spin
 
 W0 = flat_spin(spin_rpm=5.0)
 

@@ -54,7 +54,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from ..body import Spacecraft
+from ..physics.body import Spacecraft
 
 __all__ = [
     "U_STAR",

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from ..body import Spacecraft, delta_E_max
+from ..physics.body import Spacecraft, delta_E_max
 
 __all__ = [
     "delta_E",
@@ -68,7 +68,8 @@ def _rates(omega0: ArrayLike):
 def delta_E(craft: Spacecraft, omega0: ArrayLike) -> Array:
     """First integral dE = H^2/2A - E = (BC/2A)(k3 w20^2 + k2 w30^2) [N m] (000 eq. 10b).
 
-    Constant under any torque on x; the same quantity as :func:`flatspin_jax.body.delta_E_max`.
+    Constant under any torque on x; the same quantity as
+    :func:`flatspin_jax.physics.body.delta_E_max`.
     """
     return delta_E_max(craft, omega0)
 

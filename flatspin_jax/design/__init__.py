@@ -13,6 +13,8 @@ One module per search (issue 4):
 * :mod:`._adam` - the projected, batched, jitted Adam loop the searches share.
 """
 
+from ..recovery.margins import RecoveryMargins as RecoveryMargins
+from ..recovery.margins import recovery_margins as recovery_margins
 from ._adam import AdamRun as AdamRun
 from ._adam import projected_adam as projected_adam
 from .burn import BurnMetrics as BurnMetrics
@@ -20,8 +22,6 @@ from .burn import BurnResult as BurnResult
 from .burn import burn_metrics as burn_metrics
 from .burn import burn_search as burn_search
 from .burn import burn_trajectory as burn_trajectory
-from .margins import RecoveryMargins as RecoveryMargins
-from .margins import recovery_margins as recovery_margins
 from .min_torque import MinTorqueResult as MinTorqueResult
 from .min_torque import min_torque_search as min_torque_search
 from .pareto import ParetoResult as ParetoResult

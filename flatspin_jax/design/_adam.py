@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..simulate import SolverOptions
+from ..recovery.simulate import SolverOptions
 
 __all__ = ["AdamRun", "projected_adam", "FORWARD", "forward_grad"]
 

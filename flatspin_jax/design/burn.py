@@ -4,7 +4,7 @@ minor axis x stays below ``nu_max``.
 
 Cut-off condition. After the cut-off E and H^2 are constant and the largest angle between
 H and the x axis over the coast is the closed form of
-:func:`~flatspin_jax.body.coast_nutation_angle` (exact for torque-free motion),
+:func:`~flatspin_jax.physics.body.coast_nutation_angle` (exact for torque-free motion),
 
     sin^2 nu = 2 A B dE_max / ((B - A) H^2),     dE_max = H^2/2A - E  [N m].
 
@@ -17,7 +17,7 @@ the first zero of
 
     q(omega) = sin^2 nu_coast(omega) - sin^2 nu_max    (+ to -),
 
-located by :func:`~flatspin_jax.events.find_event` on the burn trajectory, so t_off carries
+located by :func:`~flatspin_jax.recovery.events.find_event` on the burn trajectory, so t_off carries
 the implicit-function derivative -(dq/dtheta)/(dq/dt). q uses the unclipped ratio (> 1
 about the major axis), which is smooth and crosses 1 exactly at the separatrix.
 
@@ -42,10 +42,10 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..body import Spacecraft, coast_nutation_angle, delta_E_max, delta_E_sep, h_squared
-from ..events import find_event
-from ..simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
-from ..torque import G0, Face, Thruster
+from ..physics.body import Spacecraft, coast_nutation_angle, delta_E_max, delta_E_sep, h_squared
+from ..physics.torque import G0, Face, Thruster
+from ..recovery.events import find_event
+from ..recovery.simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
 from ._adam import FORWARD, forward_grad
 from .thruster import Placement, check_count, check_inputs, cone_deg, cone_grid, pick_starts
 

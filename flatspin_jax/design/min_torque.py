@@ -9,10 +9,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..body import Spacecraft
-from ..classify import motion_code
-from ..torque import polar_torque
-from .margins import recovery_margins
+from ..physics.body import Spacecraft
+from ..physics.torque import polar_torque
+from ..recovery.classify import motion_code
+from ..recovery.margins import recovery_margins
 
 __all__ = ["MinTorqueResult", "min_torque_search"]
 

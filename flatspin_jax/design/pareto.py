@@ -51,12 +51,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..body import Spacecraft
-from ..classify import FAST_RECOVERY, MOTION_NAMES, SLOW_RECOVERY, motion_code
-from ..events import recovery_metrics
-from ..torque import polar_torque
+from ..physics.body import Spacecraft
+from ..physics.torque import polar_torque
+from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, SLOW_RECOVERY, motion_code
+from ..recovery.events import recovery_metrics
+from ..recovery.margins import recovery_margins
 from ._adam import FORWARD, forward_grad, projected_adam
-from .margins import recovery_margins
 
 __all__ = ["ParetoResult", "pareto_front", "non_dominated", "polar_metrics", "forward_grad"]
 

@@ -24,10 +24,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..body import Spacecraft
-from ..classify import FAST_RECOVERY, motion_code
-from ..events import recovery_metrics
-from ..torque import polar_torque
+from ..physics.body import Spacecraft
+from ..physics.torque import polar_torque
+from ..recovery.classify import FAST_RECOVERY, motion_code
+from ..recovery.events import recovery_metrics
 from ._adam import projected_adam
 
 __all__ = ["ResidualResult", "fast_intervals", "residual_search"]

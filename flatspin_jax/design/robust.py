@@ -43,11 +43,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..body import Spacecraft, h_squared
-from ..classify import FAST_RECOVERY, MOTION_NAMES, motion_code
-from ..events import recovery_metrics
-from ..states import nutated_state, rpm_to_rad_s
-from ..torque import polar_torque
+from ..physics.body import Spacecraft, h_squared
+from ..physics.states import nutated_state
+from ..physics.torque import polar_torque
+from ..physics.units import rpm_to_rad_s
+from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, motion_code
+from ..recovery.events import recovery_metrics
 from ._adam import projected_adam
 from .pareto import FORWARD, _fast_boxes, _local_minima_starts, forward_grad, polar_metrics
 
@@ -93,7 +94,7 @@ def uncertainty_samples(craft: Spacecraft, n: int, *, spread: float = 0.05,
     Inertias: each of A, B, C [kg m^2] independently uniform in nominal x [1 - spread,
     1 + spread]; draws that violate A < B < C or C <= A + B (not a rigid body with a
     distinct minor, intermediate, major axis) are rejected and redrawn. Initial state:
-    :func:`~flatspin_jax.states.nutated_state` of the sampled craft with |H| = ``H0``
+    :func:`~flatspin_jax.physics.states.nutated_state` of the sampled craft with |H| = ``H0``
     [N m s], maximum nutation angle ``nutation_deg`` [deg] about +z, and a phase uniform in
     [0, 2 pi). ``H0`` defaults to the nominal craft's 5 rpm flat spin, C x 5 rpm (the
     papers' initial state); :func:`robust_search` passes the |H| of its ``omega0``.

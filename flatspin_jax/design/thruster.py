@@ -2,15 +2,16 @@
 mounting point on a face) that recovers fast with the least residual dE_max(inf).
 
 Formulation. A thruster at r [m] pushing with F [N] along d gives T = r x F d [N m]
-(:class:`~flatspin_jax.torque.Thruster`). Its direction is the tilt (a, b) [deg] from the
-nominal direction, d = :func:`~flatspin_jax.torque.tilted_direction`, restricted to the
-mounting cone |(a, b)| <= c (a disk, projection :func:`~flatspin_jax.torque.project_to_cone`);
-with a :class:`~flatspin_jax.torque.Face` the in-plane offset uv [m] of the thruster on the
+(:class:`~flatspin_jax.physics.torque.Thruster`). Its direction is the tilt (a, b) [deg] from the
+nominal direction, d = :func:`~flatspin_jax.physics.torque.tilted_direction`, restricted to the
+mounting cone |(a, b)| <= c (a disk, projection
+:func:`~flatspin_jax.physics.torque.project_to_cone`);
+with a :class:`~flatspin_jax.physics.torque.Face` the in-plane offset uv [m] of the thruster on the
 face is searched too (a box, projection :meth:`Face.project`). The problem is
 
     minimise dE_max(inf)(x)   subject to   fast_margin(x) > 0   (a fast recovery),
 
-with ``fast_margin`` of :func:`~flatspin_jax.design.margins.recovery_margins` (the least
+with ``fast_margin`` of :func:`~flatspin_jax.recovery.margins.recovery_margins` (the least
 w1' before the separatrix crossing [rad/s^2]; > 0 exactly for a fast recovery and
 continuous across the fast/slow boundary).
 
@@ -48,12 +49,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..body import Spacecraft
-from ..classify import FAST_RECOVERY, MOTION_NAMES, motion_code
-from ..simulate import dynamic_scalar
-from ..torque import Face, Thruster, project_to_cone
+from ..physics.body import Spacecraft
+from ..physics.torque import Face, Thruster, project_to_cone
+from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, motion_code
+from ..recovery.margins import recovery_margins
+from ..recovery.simulate import dynamic_scalar
 from ._adam import FORWARD, forward_grad, projected_adam
-from .margins import recovery_margins
 
 __all__ = ["ThrusterResult", "thruster_search", "cone_landscape"]
 

@@ -20,7 +20,7 @@ _LABEL = "T = (10, -10, 0) N m, paper craft, 5 rpm flat spin"
 
 def _run(t_end, n):
     import flatspin_jax as fs
-    from flatspin_jax.attitude import simulate_attitude
+    from flatspin_jax.recovery.attitude import simulate_attitude
 
     craft = fs.Spacecraft(200.0, 300.0, 400.0)
     w0 = fs.flat_spin(spin_rpm=5.0)
@@ -36,7 +36,7 @@ def build_sphere(out_dir, *, quick=False, progress=False):
     momentum sphere with its constant-energy curves."""
     import matplotlib.pyplot as plt
 
-    from flatspin_jax import plots
+    from flatspin_jax.app import plots
 
     craft, m, att = _run(100.0, 1500 if quick else 4000)
     path = os.path.join(out_dir, "beyond_momentum_sphere.png")
@@ -65,7 +65,7 @@ def build_inertial(out_dir, *, quick=False, progress=False):
     """Spin axis and angular momentum in inertial space (000 Fig. 9, computed)."""
     import matplotlib.pyplot as plt
 
-    from flatspin_jax import plots
+    from flatspin_jax.app import plots
 
     craft, m, att = _run(100.0, 1500 if quick else 4000)
     path = os.path.join(out_dir, "beyond_inertial_attitude.png")
@@ -89,7 +89,7 @@ def build_frames(out_dir, *, quick=False, progress=False):
     import matplotlib.pyplot as plt
     from matplotlib.animation import PillowWriter
 
-    from flatspin_jax import plots
+    from flatspin_jax.app import plots
 
     craft, m, att = _run(80.0, 800 if quick else 1600)
     n_frames = 6 if quick else 24

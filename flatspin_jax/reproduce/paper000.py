@@ -35,9 +35,10 @@ import numpy as np
 
 import flatspin_jax as fs
 
-from .. import plots
 from ..analytic import minor_axis as ma
-from ..states import NUTATION_CASES, rpm_to_rad_s
+from ..app import plots
+from ..physics.states import NUTATION_CASES
+from ..physics.units import rpm_to_rad_s
 from .common import Item, Number, timed
 
 __all__ = ["ITEMS"] + [

@@ -28,14 +28,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..analytic import equatorial as eq
-from ..body import Spacecraft, delta_E_max
-from ..classify import MOTION_NAMES, motion_code
-from ..events import metrics_from_trajectory
-from ..plots import MOTION_COLORS, _agg, plot_polar_sweep, plot_recovery, plot_zone_map
-from ..simulate import simulate
-from ..states import flat_spin, rpm_to_rad_s
-from ..studies import PAPER_MEAN_ABS_DIFF
-from ..zonemap import zone_map
+from ..app.plots import MOTION_COLORS, _agg, plot_polar_sweep, plot_recovery, plot_zone_map
+from ..app.studies import PAPER_MEAN_ABS_DIFF
+from ..batch.zonemap import zone_map
+from ..physics.body import Spacecraft, delta_E_max
+from ..physics.states import flat_spin
+from ..physics.units import rpm_to_rad_s
+from ..recovery.classify import MOTION_NAMES, motion_code
+from ..recovery.events import metrics_from_trajectory
+from ..recovery.simulate import simulate
 from .common import Item, Number, timed
 from .common import printed_tolerance as common_tol
 

@@ -3,7 +3,7 @@ the spin rate and the torque, as a table of normalised elasticities (issue 4, it
 
 Parameters (theta): the principal inertias A, B, C [kg m^2], the pure flat-spin rate
 Omega0 [rad/s] (omega0 = (0, 0, Omega0)), the torque components T1, T2, T3 [N m] and the
-polar torque angles of :func:`flatspin_jax.torque.polar_torque`: magnitude |T| [N m],
+polar torque angles of :func:`flatspin_jax.physics.torque.polar_torque`: magnitude |T| [N m],
 alpha and elevation [deg].
 
 Metrics (y):
@@ -31,7 +31,7 @@ quantity: read its derivative). Derivatives are forward mode (``jax.jacfwd`` wit
 ``diffrax.ForwardMode()``): one solve with 7 tangents.
 
 :func:`thruster_sensitivity_table` is the same table for a torque made by a
-:class:`~flatspin_jax.torque.Thruster` (T = r x F d(tilt)): parameters A, B, C, Omega0,
+:class:`~flatspin_jax.physics.torque.Thruster` (T = r x F d(tilt)): parameters A, B, C, Omega0,
 the force F, the two tilt angles and the lever-arm components r_x, r_y, r_z (one solve
 with 10 tangents); :func:`top_sensitivities` picks the largest elasticities of either
 table for a one-line summary.
@@ -46,11 +46,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .analytic.minor_axis import critical_torque
-from .body import Spacecraft
-from .design.margins import recovery_margins
-from .simulate import SolverOptions
-from .torque import Thruster, thruster_torque, tilted_direction
+from ..analytic.minor_axis import critical_torque
+from ..physics.body import Spacecraft
+from ..physics.torque import Thruster, thruster_torque, tilted_direction
+from ..recovery.margins import recovery_margins
+from ..recovery.simulate import SolverOptions
 
 __all__ = ["METRICS", "PARAMETERS", "THRUSTER_METRICS", "THRUSTER_PARAMETERS",
            "sensitivity_table", "thruster_sensitivity_table", "format_sensitivity_table",
@@ -226,7 +226,7 @@ def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
     """Derivatives and elasticities of the recovery metrics w.r.t. the inertias, the spin
     and the thruster, for a pure flat spin Omega0 [rad/s] about +z under the torque
     ``thruster.torque(tilt)`` = r x F d(tilt) [N m], ``tilt`` = (a, b) [rad] from the
-    nominal direction (:func:`flatspin_jax.torque.tilted_direction`).
+    nominal direction (:func:`flatspin_jax.physics.torque.tilted_direction`).
 
     Parameters (``THRUSTER_PARAMETERS``) and their elasticities:
 
@@ -235,7 +235,7 @@ def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
       at the same torque;
     * tilt_a, tilt_b [deg]: (dy/d deg) / y, the relative change per degree of tilt along
       e1 (in the plane of the nominal direction and z x n) and e2 (of
-      :func:`~flatspin_jax.torque.cone_basis`), as for alpha;
+      :func:`~flatspin_jax.physics.torque.cone_basis`), as for alpha;
     * r_x, r_y, r_z [m]: (dy/dr_i) |r| / y, the relative change per unit relative change of
       the lever arm |r| applied to that component alone (finite at r_i = 0).
 
@@ -253,7 +253,7 @@ def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
     and ``"_thruster"`` (position, nominal direction, tilt [rad], torque as lists).
     """
     if not isinstance(thruster, Thruster):
-        raise TypeError(f"thruster must be a flatspin_jax.torque.Thruster, got {thruster!r}")
+        raise TypeError(f"thruster must be a flatspin_jax.Thruster, got {thruster!r}")
     tilt = np.asarray(tilt, dtype=np.float64).ravel()
     if tilt.shape != (2,) or not np.all(np.isfinite(tilt)):
         raise ValueError(f"tilt needs 2 finite angles (a, b) [rad], got {tilt!r}")

@@ -2,7 +2,7 @@
 
 :func:`simulate` is pure (a function of arrays and pytrees), so ``jax.jit``, ``jax.vmap``
 and ``jax.grad`` apply. It saves every accepted solver step and the dense interpolant;
-:mod:`flatspin_jax.events` locates the recovery events on them.
+:mod:`flatspin_jax.recovery.events` locates the recovery events on them.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from .body import Spacecraft
-from .dynamics import euler_term
+from ..physics.body import Spacecraft
+from ..physics.dynamics import euler_term
 
 __all__ = ["simulate", "Trajectory", "SolverOptions"]
 

@@ -104,7 +104,7 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
     """The zones of motion in the (T1, T2) plane [N m] (001 Fig. 2, with the circles of
     constant |T| and the green dot of 001 Fig. 6).
 
-    ``zmap`` is a :class:`flatspin_jax.zonemap.ZoneMap`. Drawn: the zone of every cell
+    ``zmap`` is a :class:`flatspin_jax.batch.zonemap.ZoneMap`. Drawn: the zone of every cell
     (fast / slow recovery and divergent no-recovery in :data:`MOTION_COLORS`, cells without
     a crossing by t_end in the fourth quadrant in grey), the periodic solutions on the axes
     as a red line (T2 = 0 with 0 < T1 < T*, and T1 = 0: 001 sec. 3.2), the T* point (red
@@ -118,7 +118,7 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    from .zonemap import ZONE_NAMES, ZONE_ORDER
+    from ..batch.zonemap import ZONE_NAMES, ZONE_ORDER
 
     colors = {**{"no_recovery_divergent": MOTION_COLORS["no_recovery"]}, **MOTION_COLORS,
               **ZONE_EXTRA_COLORS}
@@ -228,7 +228,7 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
     return fig
 
 
-# -- studies (flatspin_jax.studies) -------------------------------------------------------
+# -- studies (flatspin_jax.app.studies) -------------------------------------------------------
 
 
 def _motion_scatter(ax, x, y, motion_names, *, size=22, zorder=3, labelled=None):
@@ -307,7 +307,7 @@ def plot_phase_sweep(result: dict, *, path=None):
     """Critical torque T1* against nutation phase (000 Table 1 cases marked), and t_sep,
     dE_max(inf) under the fixed equatorial torque, from :func:`studies.phase_sweep`."""
     plt = _agg()
-    from .classify import MOTION_NAMES
+    from ..recovery.classify import MOTION_NAMES
 
     fig, axes = plt.subplots(3, 1, figsize=(8.5, 10.5), sharex=True)
     ph = np.asarray(result["phase_deg"], float)
@@ -575,7 +575,7 @@ def plot_inertial_attitude(att, *, t_sep=None, t_off=None, path=None, title=None
     computed): on the inertial unit sphere, the tip of the body x axis (minor, the
     intended spin axis) and H/|H|; beside it, the angle
     between x and H (nutation about x) and between z and H (about z) [deg] against time
-    [s]. ``att`` is an :class:`~flatspin_jax.attitude.AttitudeTrajectory`. The z-axis
+    [s]. ``att`` is an :class:`~flatspin_jax.recovery.attitude.AttitudeTrajectory`. The z-axis
     tip is left out of the sphere (it mirrors the x axis) but its angle to H is plotted."""
     plt = _agg()
     ts = np.asarray(att.ts)

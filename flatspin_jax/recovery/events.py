@@ -48,8 +48,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from .body import Spacecraft, delta_E_max, delta_E_sep
-from .dynamics import euler_rates
+from ..physics.body import Spacecraft, delta_E_max, delta_E_sep
+from ..physics.dynamics import euler_rates
 from .simulate import DEFAULT_OPTIONS, SolverOptions, Trajectory, dynamic_scalar, simulate
 
 __all__ = [
@@ -142,7 +142,7 @@ class RecoveryMetrics(eqx.Module):
     """Recovery events and metrics of one trajectory (all times in s, rates in rad/s,
     energies in N m). NaN marks an event that did not occur within the horizon.
 
-    The motion class follows from these in :mod:`flatspin_jax.classify`. ``ok`` is False
+    The motion class follows from these in :mod:`flatspin_jax.recovery.classify`. ``ok`` is False
     if the solver failed, the inertias are invalid or the initial state is not about the
     major axis (dE_sep(0) <= 0).
     """

@@ -3,7 +3,7 @@
 A craft A < B < C [kg m^2] starts spinning about its major axis z (a pure flat spin
 omega0 = (0, 0, Omega0) [rad/s] in the paper) and a constant body-fixed torque
 T = (T1, T2, T3) [N m] acts from t = 0. Every torque of a grid (or of a list) is
-classified by the batch engine into the motion classes of :mod:`flatspin_jax.classify`
+classified by the batch engine into the motion classes of :mod:`flatspin_jax.recovery.classify`
 over 0 <= t <= t_end [s], and the no-recovery class is split as the paper does:
 
 * ``no_recovery_periodic`` - no crossing, *single-axis* torque: T2 = 0 (then T1 < T*) or
@@ -17,7 +17,7 @@ over 0 <= t <= t_end [s], and the no-recovery class is split as the paper does:
   quadrant): 001 sec. 3.4 / 3.5d proves that a transition *always* takes place there, only
   later than ``t_end`` (near the axes it takes > 300 s, 001 Fig. 4b), so these cells are
   neither periodic nor divergent and are reported apart. A longer ``t_end`` shrinks them;
-* ``fast_recovery`` / ``slow_recovery`` as in :mod:`flatspin_jax.classify` (crossing
+* ``fast_recovery`` / ``slow_recovery`` as in :mod:`flatspin_jax.recovery.classify` (crossing
   before / after the second w1 minimum; 001 sec. 3.4, Table 2).
 
 The normalized plane of 001 sec. 3.1 (and eq. 47) is mu_j = m_j / Omega0^2 [-] with
@@ -36,8 +36,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .body import Spacecraft
-from .classify import FAST_RECOVERY, MOTION_NAMES, NO_RECOVERY, SLOW_RECOVERY
+from ..physics.body import Spacecraft
+from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, NO_RECOVERY, SLOW_RECOVERY
 
 __all__ = [
     "NO_RECOVERY_DIVERGENT", "FAST_RECOVERY", "SLOW_RECOVERY", "NO_RECOVERY_PERIODIC",
@@ -46,7 +46,7 @@ __all__ = [
     "classify_points", "zone_map",
 ]
 
-#: Zone codes. 1 and 2 are the motion codes of :mod:`flatspin_jax.classify`; 0 (the motion
+#: Zone codes. 1 and 2 are the motion codes of :mod:`flatspin_jax.recovery.classify`; 0 (the motion
 #: code of no_recovery) is kept for its divergent part.
 NO_RECOVERY_DIVERGENT = NO_RECOVERY
 NO_RECOVERY_PERIODIC = 3
@@ -117,7 +117,7 @@ def t_star(craft: Spacecraft, omega0) -> float:
     """Critical torque T* [N m] on the T1 axis (001 eq. 24, 000 eqs. 25-27): the closed form
     :func:`~flatspin_jax.analytic.equatorial.T1_star_flat` for a pure flat spin, else
     :func:`~flatspin_jax.analytic.minor_axis.critical_torque`."""
-    from .analytic import equatorial, minor_axis
+    from ..analytic import equatorial, minor_axis
 
     w = np.asarray(omega0, dtype=np.float64)
     if w[0] == 0 and w[1] == 0:
@@ -155,7 +155,7 @@ def _bucket(n: int) -> int:
 
 def _engine(craft, omega0, torques, *, t_end, out_dir=None, resume=True, progress=False,
             dtype=None, tol=None, settings=None) -> dict:
-    """The one adapter to the batch engine :func:`flatspin_jax.sweep.run_sweep`.
+    """The one adapter to the batch engine :func:`flatspin_jax.batch.sweep.run_sweep`.
 
     Without ``out_dir`` a list is padded (copies of its last torque) to a multiple of 256
     cells so that short point lists share one compilation; with ``out_dir`` the torques go

@@ -11,10 +11,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ..body import Spacecraft
-from ..dynamics import euler_rates
-from ..events import find_event, metrics_from_trajectory
-from ..simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
+from ..physics.body import Spacecraft
+from ..physics.dynamics import euler_rates
+from .events import find_event, metrics_from_trajectory
+from .simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
 
 __all__ = ["RecoveryMargins", "recovery_margins"]
 
@@ -36,7 +36,7 @@ class RecoveryMargins(NamedTuple):
       with w1_first_min < 0 (measured: |T| = 12.5 N m, -alpha = 30-40 deg, w1_first_min
       = -0.063 to -0.033 rad/s), so it is not the classify rule.
     * ``t_fast_margin`` [s] - the time of the least w1' (``fast_margin``).
-    * ``metrics`` - the :class:`~flatspin_jax.events.RecoveryMetrics` of the same solve.
+    * ``metrics`` - the :class:`~flatspin_jax.recovery.events.RecoveryMetrics` of the same solve.
     """
 
     fast_margin: jax.Array

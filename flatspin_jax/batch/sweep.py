@@ -1,12 +1,12 @@
 """The batch engine: chunked, resumable, optionally sharded sweeps of
-:func:`flatspin_jax.taylor.classify_batch` over many constant body-fixed torques.
+:func:`flatspin_jax.batch.taylor.classify_batch` over many constant body-fixed torques.
 
 :func:`run_sweep` classifies the recovery of a craft from an initial state under each
 torque ``torques[i]`` [N m] (for example the cells of a (T1, T2) zone map, 001 Fig. 2);
 the craft and the state are shared by all cells or given per cell (below)
 and returns a :class:`SweepResult` with, per cell, the motion class, ``t_sep``,
 ``t_first_min_w1``, ``t_second_min_w1`` [s], the Taylor steps and an ``ok`` flag (the
-rules of :mod:`flatspin_jax.taylor` / :mod:`flatspin_jax.classify`).
+rules of :mod:`flatspin_jax.batch.taylor` / :mod:`flatspin_jax.recovery.classify`).
 
 **Chunks.** The cells run at most ``chunk_size`` at a time, so memory is bounded for any
 N. Chunk ``i`` of ``n_chunks = ceil(N / chunk_size)`` holds the strided cells
@@ -89,8 +89,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike
 
-from .body import Spacecraft
-from .classify import MOTION_NAMES
+from ..physics.body import Spacecraft
+from ..recovery.classify import MOTION_NAMES
 from .taylor import _batch_inputs, classify_batch
 
 __all__ = ["SweepResult", "run_sweep"]
@@ -107,9 +107,9 @@ _META = ("settings_hash", "flatspin_jax_version", "jax_version", "n_devices", "n
 class SweepResult(eqx.Module):
     """Per-cell results of :func:`run_sweep` (numpy arrays of shape (N,), input order).
 
-    ``motion`` int32 codes of :data:`flatspin_jax.classify.MOTION_NAMES`; ``t_sep``,
+    ``motion`` int32 codes of :data:`flatspin_jax.recovery.classify.MOTION_NAMES`; ``t_sep``,
     ``t_first_min_w1``, ``t_second_min_w1`` [s] float64, NaN when the event did not occur
-    (module :mod:`flatspin_jax.taylor`); ``n_steps`` Taylor steps; ``ok`` False if a cell
+    (module :mod:`flatspin_jax.batch.taylor`); ``n_steps`` Taylor steps; ``ok`` False if a cell
     hit the step limit. ``compile_s`` [s] time spent tracing and compiling in this call,
     ``elapsed_s`` [s] its wall time (both 0-ish when everything was resumed from files);
     ``n_cells`` = N; ``n_computed`` cells computed in this call (the rest were loaded);

@@ -23,8 +23,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from .body import Spacecraft
-from .dynamics import euler_rates
+from ..physics.body import Spacecraft
+from ..physics.dynamics import euler_rates
 from .simulate import DEFAULT_OPTIONS, SolverOptions, dynamic_scalar
 
 __all__ = ["quaternion_rotate", "quaternion_to_matrix", "AttitudeTrajectory",

@@ -13,10 +13,13 @@ crossing from -alpha = 65 deg on (39.43 s < 39.91 s) and never does up to 60 deg
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from .events import RecoveryMetrics
+if TYPE_CHECKING:  # the batch engine imports this module without diffrax
+    from .events import RecoveryMetrics
 
 __all__ = ["NO_RECOVERY", "FAST_RECOVERY", "SLOW_RECOVERY", "MOTION_NAMES", "motion_code",
            "motion_name"]

@@ -8,11 +8,11 @@ the craft and the state may be shared by the batch or vary per case):
 * ``t_first_min_w1``, ``t_second_min_w1`` [s] - the first two - to + sign changes of
   w1' = m1 - k1 w2 w3 (000 eq. 4a). A lane stops at its crossing, so each is NaN unless it
   occurs before ``t_sep`` (or, without a crossing, before ``t_end``);
-* ``motion`` - the codes of :mod:`flatspin_jax.classify`: no_recovery without a crossing,
+* ``motion`` - the codes of :mod:`flatspin_jax.recovery.classify`: no_recovery without a crossing,
   slow_recovery if the second w1 minimum precedes it, fast_recovery otherwise.
 
-These are the rules of :func:`flatspin_jax.events.recovery_metrics` with
-:func:`flatspin_jax.classify.motion_code` (the diffrax reference, which stays the
+These are the rules of :func:`flatspin_jax.recovery.events.recovery_metrics` with
+:func:`flatspin_jax.recovery.classify.motion_code` (the diffrax reference, which stays the
 single-trajectory, differentiable path); this module makes large batches cheap and is
 not differentiable.
 
@@ -69,8 +69,8 @@ import numpy as np
 from jax import lax
 from jaxtyping import ArrayLike
 
-from .body import Spacecraft
-from .classify import FAST_RECOVERY, NO_RECOVERY, SLOW_RECOVERY
+from ..physics.body import Spacecraft
+from ..recovery.classify import FAST_RECOVERY, NO_RECOVERY, SLOW_RECOVERY
 
 __all__ = ["TaylorResult", "classify_batch", "taylor_order"]
 

@@ -17,6 +17,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from .units import PAPER_INERTIA
+
 __all__ = [
     "Spacecraft",
     "energy",
@@ -154,7 +156,7 @@ class Spacecraft(eqx.Module):
     @classmethod
     def paper(cls) -> "Spacecraft":
         """The papers' example craft A, B, C = 200, 300, 400 kg m^2 (000 eq. 23)."""
-        return cls(200.0, 300.0, 400.0)
+        return cls(*PAPER_INERTIA)
 
 
 # -- invariants of torque-free motion (functions of one state) ---------------------------

@@ -133,16 +133,16 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
+    from ..analytic.minor_axis import critical_torque
+    from ..design.burn import burn_metrics, burn_search, burn_trajectory
+    from ..design.sensitivity import thruster_sensitivity_table, top_sensitivities
+    from ..design.thruster import cone_landscape, thruster_search
+    from ..physics.body import Spacecraft, coast_nutation_angle
+    from ..physics.states import flat_spin
+    from ..physics.torque import Thruster
+    from ..recovery.classify import motion_name
+    from ..recovery.events import recovery_metrics
     from . import plots
-    from .analytic.minor_axis import critical_torque
-    from .body import Spacecraft, coast_nutation_angle
-    from .classify import motion_name
-    from .design.burn import burn_metrics, burn_search, burn_trajectory
-    from .design.thruster import cone_landscape, thruster_search
-    from .events import recovery_metrics
-    from .sensitivity import thruster_sensitivity_table, top_sensitivities
-    from .states import flat_spin
-    from .torque import Thruster
 
     log = _Log(progress)
     os.makedirs(out_dir, exist_ok=True)
@@ -210,7 +210,7 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     tr = burn_trajectory(craft, omega0, T, t_off if t_off is not None else cfg.t_end_s,
                          t_end=t_plot)
     ts, ys = np.asarray(tr["times"]), np.asarray(tr["omegas"])
-    from .body import delta_E_max
+    from ..physics.body import delta_E_max
 
     dE = np.asarray(delta_E_max(craft, jnp.asarray(ys)))
     nu_coast = np.degrees(np.asarray(jax.vmap(lambda y: coast_nutation_angle(craft, y))(
@@ -243,7 +243,7 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
 
     # 6. Pareto front.
     if cfg.pareto:
-        from .design.pareto import pareto_front
+        from ..design.pareto import pareto_front
 
         log("Pareto front |T| vs dE_max(inf) and t_sep ...")
         pf = pareto_front(craft, omega0, t_end=cfg.t_end_s, progress=progress)
@@ -277,11 +277,11 @@ def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
     import jax
     import jax.numpy as jnp
 
-    from .classify import motion_name
-    from .design.robust import robust_objective, uncertainty_samples
-    from .design.thruster import cone_grid
-    from .events import recovery_metrics
-    from .states import flat_spin
+    from ..design.robust import robust_objective, uncertainty_samples
+    from ..design.thruster import cone_grid
+    from ..physics.states import flat_spin
+    from ..recovery.classify import motion_name
+    from ..recovery.events import recovery_metrics
 
     log(f"robustness: {cfg.robust_samples} samples, inertia +-{100 * cfg.robust_spread:g} %, "
         f"nutation {cfg.robust_nutation_deg:g} deg at random phase ...")

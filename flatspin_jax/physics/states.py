@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
 from .body import Spacecraft, energy, h_squared
+from .units import rpm_to_rad_s
 
 __all__ = [
     "flat_spin",
@@ -23,17 +24,11 @@ __all__ = [
     "nutation_case",
     "explicit_state",
     "NUTATION_CASES",
-    "rpm_to_rad_s",
 ]
 
 #: Nutation phase [deg] of 000 Fig. 7's cases: A, B have w10 = 0 (w20 > 0, < 0);
 #: C, D have w20 = 0 (w10 > 0, < 0).
 NUTATION_CASES = {"A": 0.0, "B": 180.0, "C": 90.0, "D": 270.0}
-
-
-def rpm_to_rad_s(rpm):
-    """Revolutions per minute to rad/s."""
-    return rpm * (2.0 * math.pi / 60.0)
 
 
 def _check_rate(name, value):

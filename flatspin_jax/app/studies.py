@@ -24,13 +24,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .analytic.equatorial import delta_E_max_asymptotic
-from .analytic.minor_axis import I_nor, critical_torque, inor_curve
-from .body import Spacecraft
-from .classify import FAST_RECOVERY, MOTION_NAMES, SLOW_RECOVERY, motion_code
-from .events import recovery_metrics
-from .states import nutated_state, rpm_to_rad_s
-from .torque import polar_torque
+from ..analytic.equatorial import delta_E_max_asymptotic
+from ..analytic.minor_axis import I_nor, critical_torque, inor_curve
+from ..physics.body import Spacecraft
+from ..physics.states import nutated_state
+from ..physics.torque import polar_torque
+from ..physics.units import rpm_to_rad_s
+from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, SLOW_RECOVERY, motion_code
+from ..recovery.events import recovery_metrics
 
 __all__ = [
     "write_study",

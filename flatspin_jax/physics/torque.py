@@ -17,6 +17,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
+from .units import G0
+
 __all__ = ["constant_torque", "polar_torque", "torque_polar_angles", "G0", "cone_basis",
            "tilted_direction", "project_to_cone", "thruster_torque", "Thruster", "Face"]
 
@@ -51,7 +53,6 @@ def torque_polar_angles(T: ArrayLike):
 
 # -- thrusters -----------------------------------------------------------------------------
 
-G0 = 9.80665  # standard gravity [m/s^2], for the propellant mass m = F t / (Isp g0)
 
 
 def _unit(v):
