@@ -1,4 +1,4 @@
-"""Design-gradient benchmark (issue 4): the cost of one gradient of dE_max(inf) against one
+"""Design-gradient benchmark: the cost of one gradient of dE_max(inf) against one
 forward solve, timed in one run on the same case against named baselines:
 
   (a) baseline: one forward solve, ``recovery_metrics(...).dE_max_final`` (jit, warm);
@@ -46,8 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
-A, B, C = 200.0, 300.0, 400.0
-W0 = 5.0 * 2.0 * math.pi / 60.0  # [rad/s]
+from flatspin_jax.physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rpm_to_rad_s
+
+A, B, C = PAPER_INERTIA
+W0 = rpm_to_rad_s(PAPER_SPIN_RPM)  # [rad/s]
 MAGNITUDE = 16.0  # [N m]
 ALPHA_DEG = -50.8
 T_END = 200.0  # [s]
@@ -191,7 +193,8 @@ def main(argv=None):
 
     log(f"bench_design: flatspin_jax {fs.__version__}; {machine_info()}")
     log(f"load average at start {os.getloadavg()} (other processes may share the cores)")
-    log(f"case: A, B, C = {A:g}, {B:g}, {C:g} kg m^2, flat spin 5 rpm, |T| = {MAGNITUDE:g} N m "
+    log(f"case: A, B, C = {A:g}, {B:g}, {C:g} kg m^2, flat spin {PAPER_SPIN_RPM:g} rpm, "
+        f"|T| = {MAGNITUDE:g} N m "
         f"at alpha = {ALPHA_DEG} deg, t_end = {T_END:g} s; warm repeats {args.repeats} "
         f"(median), scipy repeats {args.scipy_repeats}")
 

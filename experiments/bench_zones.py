@@ -1,4 +1,4 @@
-"""Zone-map benchmark (issue 3): classes and t_sep over the (T1, T2) torque grid of the paper
+"""Zone-map benchmark: classes and t_sep over the (T1, T2) torque grid of the paper
 craft, timed in one run on the same cells for
 
   (a) flatspin_jax.batch.taylor.classify_batch  (the batch engine; compile timed separately),
@@ -35,11 +35,15 @@ os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={NCO
 
 import numpy as np  # noqa: E402
 
-A, B, C = 200.0, 300.0, 400.0
+from flatspin_jax.physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rpm_to_rad_s  # noqa: E402
+from flatspin_jax.recovery.classify import FAST_RECOVERY as FAST  # noqa: E402
+from flatspin_jax.recovery.classify import NO_RECOVERY as NO  # noqa: E402
+from flatspin_jax.recovery.classify import SLOW_RECOVERY as SLOW  # noqa: E402
+
+A, B, C = PAPER_INERTIA
 K1, K2, K3 = (C - B) / A, (C - A) / B, (B - A) / C
-W0 = 5.0 * 2.0 * math.pi / 60.0
+W0 = rpm_to_rad_s(PAPER_SPIN_RPM)
 T_END = 200.0
-NO, FAST, SLOW = 0, 1, 2
 
 
 def grid(n):

@@ -10,7 +10,6 @@ docs/figures); ``--json`` alone also prints the JSON. The paper craft (200, 300,
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 import time
@@ -22,23 +21,21 @@ jax.config.update("jax_enable_x64", True)  # a script owns its process
 import numpy as np  # noqa: E402
 
 from flatspin_jax.app.plots import plot_inertia_triangle  # noqa: E402
-from flatspin_jax.app.studies import inertia_triangle, write_study  # noqa: E402
+from flatspin_jax.app.studies import inertia_triangle, study_parser, write_study  # noqa: E402
+from flatspin_jax.physics.units import PAPER_INERTIA, PAPER_SPIN_RPM  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(ROOT / "docs" / "figures"))
-    ap.add_argument("--json", nargs="?", const="-", default=None)
+    ap = study_parser(__doc__.splitlines()[0], ROOT / "docs" / "figures")
     ap.add_argument("--grid", type=int, default=201, help="N x N grid over x, y")
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
 
     t0 = time.perf_counter()
     print(f"inertia triangle: {args.grid}^2 grid ...", file=sys.stderr, flush=True)
-    res = inertia_triangle(n=args.grid, spin_rpm=5.0, C=400.0)
+    res = inertia_triangle(n=args.grid, spin_rpm=PAPER_SPIN_RPM, C=PAPER_INERTIA[2])
     res["elapsed_s"] = time.perf_counter() - t0
     p = res["paper"]
     print(f"paper craft x = {p['x']}, y = {p['y']}: I_nor = {p['I_nor']:.6f}, "

@@ -10,7 +10,6 @@ fixed torque is T = (10, -10, 0) N m. Writes DIR/phase_sweep.png and DIR/phase_s
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 import time
@@ -22,29 +21,27 @@ jax.config.update("jax_enable_x64", True)  # a script owns its process
 import numpy as np  # noqa: E402
 
 from flatspin_jax.app.plots import plot_phase_sweep  # noqa: E402
-from flatspin_jax.app.studies import phase_sweep, write_study  # noqa: E402
+from flatspin_jax.app.studies import phase_sweep, study_parser, write_study  # noqa: E402
 from flatspin_jax.physics.body import Spacecraft  # noqa: E402
+from flatspin_jax.physics.units import PAPER_SPIN_RPM  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CASES = {0.0: "A", 90.0: "C", 180.0: "B", 270.0: "D"}
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(ROOT / "docs" / "figures"))
-    ap.add_argument("--json", nargs="?", const="-", default=None)
+    ap = study_parser(__doc__.splitlines()[0], ROOT / "docs" / "figures")
     ap.add_argument("--n-phase", type=int, default=72, help="phases over [0, 360) deg")
     ap.add_argument("--t-end", type=float, default=200.0)
     args = ap.parse_args(argv)
     if args.n_phase % 4:
         ap.error("--n-phase must be a multiple of 4 (the cases A-D sit at 0/90/180/270 deg)")
     out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
 
     t0 = time.perf_counter()
     print(f"phase sweep: {args.n_phase} phases x nu_MAX 20, 60 deg ...", file=sys.stderr,
           flush=True)
-    res = phase_sweep(Spacecraft(200.0, 300.0, 400.0), spin_rpm=5.0, nus_deg=(20.0, 60.0),
+    res = phase_sweep(Spacecraft.paper(), spin_rpm=PAPER_SPIN_RPM, nus_deg=(20.0, 60.0),
                       n_phase=args.n_phase, check_phases_deg=(0.0, 45.0, 90.0, 180.0, 270.0),
                       t_end=args.t_end)
     res["elapsed_s"] = time.perf_counter() - t0

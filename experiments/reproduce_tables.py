@@ -2,9 +2,10 @@
 
     python experiments/reproduce_tables.py [--out DIR] [--json FILE]
 
-The three table items of ``flatspin reproduce`` (flatspin_jax/reproduce/paper000.py and
-paper001.py hold the published values and the errata tags). Deviations beyond the printed
-precision are explained in ERRATA.md; the exit status is 1 if one is not.
+The three table items of ``flatspin reproduce`` (the published values come from
+flatspin_jax/analytic/published.py, the errata tags from flatspin_jax/reproduce/paper000.py
+and paper001.py). Deviations beyond the printed precision are explained in ERRATA.md; the
+exit status is 1 if one is not. Any other item: ``flatspin reproduce --only ID``.
 """
 
 from __future__ import annotations

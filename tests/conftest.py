@@ -1,4 +1,4 @@
-"""Test-wide precision: the library never flips global JAX flags; the tests do (STYLE 6)."""
+"""Test-wide precision: the library never flips global JAX flags; the tests do."""
 
 import jax
 

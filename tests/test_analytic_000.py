@@ -17,8 +17,17 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, minimize_scalar
 
 from flatspin_jax.analytic import minor_axis as ma
+from flatspin_jax.analytic.published import (
+    CRAFT_000,
+    EQ24_000,
+    TABLE1_000,
+    TABLE1_000_COLUMNS,
+    TABLE1_000_LEVELS,
+    TEXT_000,
+)
 from flatspin_jax.physics.body import Spacecraft, energy, h_squared, nutation_angle_x
 from flatspin_jax.physics.states import nutated_state, nutation_case
+from flatspin_jax.physics.units import PAPER_INERTIA, PAPER_SPIN_RPM
 
 H0 = 400.0 * 5 * 2 * math.pi / 60  # C * 5 rpm = 209.44 N m s (000 eq. 24)
 OMEGA0 = H0 / 400.0  # 5 rpm [rad/s]
@@ -49,18 +58,8 @@ def state(craft, row):
 
 
 # 000 Table 1: (w10, w20, w30) [rad/s], u0 [deg], Omega_c^2(t1*) [rad^2/s^2], T1* [N m],
-# u(w1 = 0) = u* [deg], exactly as printed.
-TABLE1 = {
-    "flat": ("0", "0", "0.5236", "90", "0.05832", "16.22", "23.22"),
-    "1A": ("0", "0.2388", "0.4920", "73.45", "0.06253", "18.98", "30.95"),
-    "1B": ("0", "-0.2388", "0.4920", "106.55", "0.05032", "11.47", "16.12"),
-    "1C": ("0.2070", "0", "0.5133", "90", "0.05385", "14.12", "20.53"),
-    "1D": ("-0.2070", "0", "0.5133", "90", "0.05385", "14.12", "20.53"),
-    "2A": ("0", "0.6046", "0.2618", "35.26", "0.05120", "15.83", "35.26"),
-    "2B": ("0", "-0.6046", "0.2618", "144.74", "0.03458", "2.245", "3.843"),
-    "2C": ("0.5236", "0", "0.4534", "90", "0.03516", "3.701", "6.367"),
-    "2D": ("-0.5236", "0", "0.4534", "90", "0.03516", "3.701", "6.367"),
-}
+# u(w1 = 0) = u* [deg], exactly as printed (analytic.published).
+TABLE1 = TABLE1_000
 
 # Entries the equations do not reproduce, with the value they do give (to the printed
 # digits plus one). Rows C/D of the table are consistent with eqs. (17), (26) evaluated at a
@@ -85,7 +84,7 @@ DERIVED = {
 # 0.0511989; the table rounded the latter, so allow one unit.
 ONE_UNIT = {("2A", "Oc2")}
 
-COLUMNS = ("w10", "w20", "w30", "u0", "Oc2", "T1*", "u*")
+COLUMNS = TABLE1_000_COLUMNS
 
 
 @pytest.fixture(scope="module")
@@ -185,14 +184,17 @@ def test_critical_torque_separates_recovery(paper_craft, table_results, row):
 
 def test_eq24_flat_spin(paper_craft, table_results):
     w = state(paper_craft, "flat")
-    assert_printed(jnp.sqrt(h_squared(paper_craft, w)), "209.44")
-    assert_printed(energy(paper_craft, w), "54.831")
-    assert_printed(ma.delta_E(paper_craft, w), "54.831")
-    assert_printed(table_results["flat"]["Oc2"], "0.058324")
+    assert_printed(jnp.sqrt(h_squared(paper_craft, w)), EQ24_000["H0"])
+    assert_printed(energy(paper_craft, w), EQ24_000["E0"])
+    assert_printed(ma.delta_E(paper_craft, w), EQ24_000["dE"])
+    assert_printed(table_results["flat"]["Oc2"], EQ24_000["Oc2"])
+    # the craft of eq. (23), as the whole package uses it (physics.units)
+    assert PAPER_INERTIA == tuple(float(CRAFT_000[k]) for k in "ABC")
+    assert PAPER_SPIN_RPM == float(CRAFT_000["omega30_rpm"])
 
 
 def test_energies_of_table1(paper_craft):
-    for row, E0, dE in (("1A", "56.969", "52.693"), ("2A", "68.539", "41.123")):
+    for row, (E0, dE) in (("1A", TABLE1_000_LEVELS[20.0]), ("2A", TABLE1_000_LEVELS[60.0])):
         for case in "ABCD":
             w = state(paper_craft, row[0] + case)
             assert_printed(energy(paper_craft, w), E0)
@@ -202,16 +204,21 @@ def test_energies_of_table1(paper_craft):
 def test_table1_cd_rows_follow_from_their_T1(paper_craft):
     # The table's Omega_c^2 and u(w1 = 0) in rows C/D are eq. (17) and eq. (26) evaluated at
     # the torque the paper found, not at the supremum of eq. (25).
+    col = {c: i for i, c in enumerate(COLUMNS)}
+    row_2c, row_1c = TABLE1["2C"], TABLE1["1C"]
+    T_2c = float(row_2c[col["T1*"]])  # 3.701
     w2c = state(paper_craft, "2C")
-    assert_printed(ma.Omega_c2(paper_craft, w2c, 3.701), "0.03516")
-    u_2c = 0.5 * math.asin(3.701 / float(ma.sufficient_torque(paper_craft, w2c)))
-    assert_printed(u_2c / DEG, "6.367", units=1.0)  # 3.701 +- 0.0005 moves u by 0.0009 deg
+    assert_printed(ma.Omega_c2(paper_craft, w2c, T_2c), row_2c[col["Oc2"]])
+    u_2c = 0.5 * math.asin(T_2c / float(ma.sufficient_torque(paper_craft, w2c)))
+    # 3.701 +- 0.0005 moves u by 0.0009 deg
+    assert_printed(u_2c / DEG, row_2c[col["u*"]], units=1.0)
+    T_1c = float(TEXT_000["T1_1C_text"])  # the text's 14.13
     w1c = state(paper_craft, "1C")
-    u_1c = 0.5 * math.asin(14.13 / float(ma.sufficient_torque(paper_craft, w1c)))
-    assert_printed(u_1c / DEG, "20.53")
+    u_1c = 0.5 * math.asin(T_1c / float(ma.sufficient_torque(paper_craft, w1c)))
+    assert_printed(u_1c / DEG, row_1c[col["u*"]])
     # Omega_c^2 = 0.05385 needs also the table's rounded w10 = 0.2070 (one unit off).
-    w_printed = jnp.array([0.2070, 0.0, 0.5133])
-    assert_printed(ma.Omega_c2(paper_craft, w_printed, 14.13), "0.05385", units=1.0)
+    w_printed = jnp.array([float(row_1c[col[c]]) for c in ("w10", "w20", "w30")])
+    assert_printed(ma.Omega_c2(paper_craft, w_printed, T_1c), row_1c[col["Oc2"]], units=1.0)
 
 
 def _euler_rhs(craft, T1):
@@ -367,18 +374,20 @@ def test_max_critical_torque_at_45deg(paper_craft):
     # Text below Fig. 5: the largest critical torque is 22.38 N m at u* = 45 deg; it is the
     # sufficient torque of eq. (22).
     w = jnp.array([0.0, 0.0, OMEGA0])
-    assert_printed(ma.sufficient_torque(paper_craft, w), "22.38")
-    assert_printed(ma.tangent_torque(paper_craft, w, 45 * DEG), "22.38")
+    assert_printed(ma.sufficient_torque(paper_craft, w), TEXT_000["T1_max"])
+    u_max = float(TEXT_000["u_T1_max"]) * DEG
+    assert_printed(ma.tangent_torque(paper_craft, w, u_max), TEXT_000["T1_max"])
     u = jnp.linspace(0.0, math.pi / 2, 9001)
     j = int(jnp.argmax(ma.tangent_torque(paper_craft, w, u)))
-    assert float(u[j]) / DEG == pytest.approx(45.0, abs=0.01)
+    assert float(u[j]) == pytest.approx(u_max, abs=0.01 * DEG)
 
 
 def test_u_sep(paper_craft, table_results):
     # eq. (28b) at the critical torque of the flat spin: 10.93 deg.
     u = ma.u_sep(paper_craft, OMEGA0, table_results["flat"]["T1*"])
-    assert_printed(u / DEG, "10.93")
-    assert_printed(ma.u_sep(paper_craft, OMEGA0, 16.22) / DEG, "10.93")
+    assert_printed(u / DEG, TEXT_000["u_sep"])
+    assert_printed(ma.u_sep(paper_craft, OMEGA0, float(TEXT_000["T1_star"])) / DEG,
+                   TEXT_000["u_sep"])
     # eq. (28a): dE_sep = 0 there, on the exact omega1^2(u) and w3 = b sin u.
     c = paper_craft
     w = jnp.array([0.0, 0.0, OMEGA0])
@@ -401,9 +410,11 @@ def test_u_max_case_1D(paper_craft, table_results):
     assert u_max / DEG == pytest.approx(96.098, abs=5e-4)
     slope = float(jax.grad(ma.omega1_squared, argnums=3)(c, w, T1s, u_max))
     assert slope < -1e-3
-    w_printed = jnp.array([-0.2070, 0.0, 0.5133])
-    u_max_p = brentq(lambda u: float(f(u, w_printed, 14.12)), u0 + 1e-9, u0 + 1.0, xtol=1e-14)
-    assert_printed(u_max_p / DEG, "96.11")
+    row = dict(zip(COLUMNS, TABLE1["1D"], strict=True))
+    w_printed = jnp.array([float(row[c]) for c in ("w10", "w20", "w30")])
+    T_p = float(row["T1*"])
+    u_max_p = brentq(lambda u: float(f(u, w_printed, T_p)), u0 + 1e-9, u0 + 1.0, xtol=1e-14)
+    assert_printed(u_max_p / DEG, TEXT_000["u_max_1D"])
 
 
 def test_nutation_at_u_zero(paper_craft):
@@ -411,10 +422,10 @@ def test_nutation_at_u_zero(paper_craft):
     # tan nu = B b / (A w1(u=0)). At u = 0 eq. (13) puts the rate at (w2, w3) = (a, 0), so
     # h_yz = B a and the nutation is 77.89 deg; the paper took the other semi-axis.
     c = paper_craft
-    T1 = 16.22
+    T1 = float(TEXT_000["T1_star"])
     w1 = jnp.sqrt(ma.omega1_squared_at_u0(c, OMEGA0, T1))
     a, b = ma.ellipse_axes(c, ma.delta_E(c, jnp.array([0.0, 0.0, OMEGA0])))
-    assert_printed(jnp.arctan2(c.B * b, c.A * w1) / DEG, "70.68")
+    assert_printed(jnp.arctan2(c.B * b, c.A * w1) / DEG, TEXT_000["nu_u0"])
     nu = nutation_angle_x(c, jnp.stack([w1, a, 0.0 * a]))
     assert float(nu) / DEG == pytest.approx(77.886, abs=5e-4)
     # eq. (35) is eq. (19) at u = 0.
@@ -435,7 +446,7 @@ def test_D_u_forms_and_u_approx(paper_craft):
     mid = ma.D_u_averaged(c, OMEGA0, T1, -5.0 + math.pi / 2)  # linear part at the centre
     assert float(mean) == pytest.approx(float(mid), rel=1e-12)
     # eq. (38) solves eq. (37a): u(t_u0) = 0 and du/dt = -sqrt(<D(u)>).
-    t_u0 = 55.66
+    t_u0 = float(TEXT_000["t_u0"])
     assert float(ma.u_approx(c, OMEGA0, T1, t_u0, t_u0)) == 0.0
     for t in (60.0, 100.0, 140.0):
         uu, du = jax.jvp(lambda t: ma.u_approx(c, OMEGA0, T1, t, t_u0), (t,), (1.0,))

@@ -17,6 +17,7 @@ import scipy.special
 from scipy.integrate import quad, solve_ivp
 
 from flatspin_jax.analytic import equatorial as eq
+from flatspin_jax.analytic.published import TABLE1_001, TEXT_001
 from flatspin_jax.physics import body
 from flatspin_jax.physics.dynamics import euler_rates
 
@@ -254,7 +255,7 @@ def test_u_star_and_T1_star(paper_craft):
     assert round(np.degrees(u), 3) == 23.218
     T_star = float(eq.T1_star_flat(paper_craft, OMEGA0))
     assert round(T_star, 4) == 16.2202
-    assert abs(T_star - 16.2203) < 1.5e-4  # the paper's quoted value
+    assert abs(T_star - float(TEXT_001["T_star"])) < 1.5e-4  # the paper's quoted value
     np.testing.assert_allclose(
         eq.mu1_star(paper_craft), 0.25 * np.sqrt(8 / 3) * np.sin(2 * u), rtol=1e-15
     )
@@ -298,7 +299,9 @@ def test_delta_E_sep_linear_and_u_star(paper_craft):
     event.terminal = True
     event.direction = -1
     # eq. (38b) holds for any T2 when T3 = 0, not only on the T1 axis.
-    cases = (((20.0, 0.0, 0.0), None), ((10.0, -10.0, 0.0), 35.6), ((25.0, 6.0, 0.0), None))
+    t_sep_table = float(TABLE1_001["10,-10"]["times"][1])  # 001 Table 1: 35.6 s
+    cases = (((20.0, 0.0, 0.0), None), ((10.0, -10.0, 0.0), t_sep_table),
+             ((25.0, 6.0, 0.0), None))
     for T, t_table in cases:
         sol = solve_ivp(
             _euler_with_u,
@@ -446,7 +449,7 @@ def test_asymptotic_eqs_45_to_48_consistent(paper_craft):
         np.testing.assert_allclose(dE_inf, 300 * 400 / (2 * 200) * a_inf**2, rtol=1e-14)  # (29a)
         np.testing.assert_allclose(dE_inf, 54.831135561963826 * (1 + eps) ** 2, rtol=1e-14)
     dE0 = eq.delta_E_max_flat(c, OMEGA0)
-    assert round(float(dE0), 3) == 54.831  # Table 1
+    assert round(float(dE0), 3) == float(TABLE1_001["T*"]["dE"][0])  # Table 1: 54.831
     np.testing.assert_allclose(dE0, body.delta_E_max(c, jnp.array([0.0, 0.0, OMEGA0])), rtol=1e-15)
     # Table 1 case T = (10, -10): eq. (48) gives 31.52 N m where the simulation gives 4.875.
     np.testing.assert_allclose(

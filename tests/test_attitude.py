@@ -1,4 +1,4 @@
-"""Attitude beside the rates (issue 5, item 3): conventions against scipy, the inertial
+"""Attitude beside the rates: conventions against scipy, the inertial
 angular momentum conserved without torque, and the torque case against an independent
 scipy DOP853 integration of the same kinematics."""
 

@@ -1,5 +1,5 @@
-"""Per-cell craft and initial state in the batch engine (issue 3: cases "varying any of
-torque, inertia, spin and initial state"): ``classify_batch`` and ``run_sweep`` with a
+"""Per-cell craft and initial state in the batch engine (cases varying any of
+torque, inertia, spin and initial state): ``classify_batch`` and ``run_sweep`` with a
 Spacecraft of batched leaves (A, B, C of shape (N,)) and ``omega0`` of shape (N, 3).
 
 A batch mixing 3 inertias x 3 initial states (flat spin about +z, about -z, a 20 deg

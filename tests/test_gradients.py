@@ -1,5 +1,5 @@
 """Gradients of the recovery metrics against central differences (reverse and forward mode),
-vmap against the Python loop, and bad input (STYLE 5: ValueError at construction, flags
+vmap against the Python loop, and bad input (ValueError at construction, flags
 inside jit).
 """
 

@@ -20,6 +20,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from flatspin_jax.analytic.published import (
+    TABLE1_001,
+    TABLE2_001,
+    TABLE2_001_APPROXIMATE,
+    TABLE2_001_MAGNITUDE,
+    TEXT_000,
+    TEXT_001,
+)
 from flatspin_jax.physics.body import Spacecraft
 from flatspin_jax.physics.states import flat_spin
 from flatspin_jax.recovery.classify import motion_name
@@ -42,8 +50,8 @@ T1_STAR = 16.220220348
 #: E-001-T1-Tstar: the T* column of 001 Table 1 uses T1 = 16.2203 N m, i.e. its printed
 #: 6 digits, 8e-5 N m above T1*. The events near the saddle are extremely sensitive to it:
 #: 000's rounded 16.22 N m lies *below* T1* and does not recover at all (test below).
-T_STAR_COLUMN = (16.2203, 0.0, 0.0)
-T_GREEN = (10.0, -10.0, 0.0)  # 001 Fig. 6 green dot, Fig. 7b
+T_STAR_COLUMN = (*(float(v) for v in TABLE1_001["T*"]["T"]), 0.0)
+T_GREEN = (*(float(v) for v in TEXT_001["green_T"]), 0.0)  # 001 Fig. 6 green dot, Fig. 7b
 
 
 def torque(T) -> jax.Array:
@@ -67,36 +75,30 @@ def metrics(T):
 def polar16(alpha_deg: float):
     """|T| = 16 N m at -alpha [deg] toward -y (001 Table 2)."""
     a = math.radians(alpha_deg)
-    return (16.0 * math.cos(a), -16.0 * math.sin(a), 0.0)
+    mag = float(TABLE2_001_MAGNITUDE)
+    return (mag * math.cos(a), -mag * math.sin(a), 0.0)
 
 
 def test_T1_star_reference():
     # 000: u* = 23.22 deg, T1* = 16.22 N m; 001 Table 1 prints 16.2203.
     ct = ref.critical_torque_T1(ref.PAPER_INERTIA, OMEGA0_NP)
     assert ct.T1 == pytest.approx(T1_STAR, abs=1e-9)
-    assert math.degrees(ct.u_star) == pytest.approx(23.22, abs=0.005)
+    assert math.degrees(ct.u_star) == pytest.approx(float(TEXT_000["u_star"]), abs=0.005)
     assert not ct.endpoint
 
 
 # -- 001 Table 1 --------------------------------------------------------------------------
 
-# (times [s], w1 [rad/s] at the events (None = printed "~0"), t_s [s], dE_max initial/final)
-TABLE1 = {
-    "T*": dict(
-        T=T_STAR_COLUMN,
-        times=(32.874, 53.188, 55.527, 61.291),
-        w1=(None, 0.140, 0.275, 1.117),
-        t_s=49.136,
-        dE=(54.831, 54.831),
-    ),
-    "10,-10": dict(
-        T=T_GREEN,
-        times=(20.133, 35.6, 43.242, 47.317),
-        w1=(0.022, 0.333, 0.576, 0.794),
-        t_s=31.365,
-        dE=(54.831, 4.875),
-    ),
-}
+# 001 Table 1 as printed (analytic.published): times [s], w1 [rad/s] at the events (None =
+# printed "≈0"), t_s [s], dE_max initial/final [N m], per column.
+def _table1_column(spec, T):
+    return dict(T=T, times=tuple(float(v) for v in spec["times"]),
+                w1=tuple(None if v is None else float(v) for v in spec["w1"]),
+                t_s=float(spec["t_s"]), dE=tuple(float(v) for v in spec["dE"]))
+
+
+TABLE1 = {"T*": _table1_column(TABLE1_001["T*"], T_STAR_COLUMN),
+          "10,-10": _table1_column(TABLE1_001["10,-10"], T_GREEN)}
 
 # Reference event times from reference.reference_events (DOP853, rtol 1e-12): hand-checked.
 TABLE1_SCIPY = {
@@ -150,27 +152,25 @@ def test_table1_against_scipy(column):
 def test_table1_T_star_sensitivity():
     # 000 prints T1* = 16.22 N m; 001's column needs its 16.2203: 16.22 < T1* = 16.22022
     # never recovers (periodic about z).
-    assert 16.22 < T1_STAR < T_STAR_COLUMN[0]
-    assert motion_name(metrics((16.22, 0.0, 0.0))) == "no_recovery"
+    T1_000 = float(TEXT_000["T1_star"])
+    assert T1_000 < T1_STAR < T_STAR_COLUMN[0]
+    assert motion_name(metrics((T1_000, 0.0, 0.0))) == "no_recovery"
     assert motion_name(metrics(T_STAR_COLUMN)) == "fast_recovery"
 
 
 # -- 001 Table 2: |T| = 16 N m ------------------------------------------------------------
 
-# -alpha [deg], printed (T1, T2) [N m], t(w1,min), t_sep, t(w3=0) [s], dE_max(inf) [N m],
-# and the tolerance the printed dE_max(inf) carries (one unit of its last digit; "~18" and
-# "~8" count as integers).
+# -alpha [deg], printed (T1, T2) [N m], t(w1,min), t_sep, t(w3=0) [s], dE_max(inf) [N m]
+# (analytic.published), and the tolerance the printed dE_max(inf) carries (one unit of its
+# last digit; "~18" and "~8" count as integers).
+def _unit(printed: str) -> float:
+    return 10.0 ** -(len(printed.split(".")[1]) if "." in printed else 0)
+
+
 TABLE2 = [
-    (31.08, (13.71, -8.25), 14.85, 17.55, 21.41, 18.0, 1.0),
-    (40.0, (12.26, -10.28), 16.61, 20.86, 25.71, 8.0, 1.0),
-    (45.0, (11.31, -11.31), 17.96, 24.28, 30.79, 3.5, 0.1),
-    (50.0, (10.28, -12.25), 19.14, 28.66, 39.56, 1.17, 0.01),
-    (50.5, (10.18, -12.35), 19.23, 29.10, 40.42, 1.135, 0.001),
-    (51.0, (10.07, -12.43), 19.31, 29.52, 41.06, 1.14, 0.01),
-    (55.0, (9.18, -13.01), 19.75, 32.81, 43.03, 2.0, 1.0),
-    (60.0, (8.0, -13.86), 19.75, 35.63, 45.60, 3.25, 0.01),
-    (65.0, (6.76, -14.5), 19.65, 39.91, 53.0, 2.2, 0.1),
-    (70.0, (5.47, -15.03), 19.56, 50.87, 180.0, 0.11, 0.01),  # printed "5.4715.03"
+    (alpha, tuple(float(v) for v in T), float(t_min), float(t_sep), float(t_w3), float(dE),
+     1.0 if alpha in TABLE2_001_APPROXIMATE else _unit(dE))
+    for alpha, (T, t_min, t_sep, t_w3, dE) in TABLE2_001.items()
 ]
 TIME_TOL = 0.01  # s: one unit of the printed 2nd decimal (t(w3=0) of 65/70: 1 s)
 
@@ -194,27 +194,27 @@ LONG_RUN_DE = {
     70.0: 0.0848,
 }
 
-#: Rows that cannot match 001 Table 2 (for ERRATA.md), value: (quantity, paper, ours).
-#: Ours are the library = scipy event times, or the long-run dE_max(inf).
+#: Rows that cannot match 001 Table 2 (for ERRATA.md), (row, quantity) -> ours: the library
+#: = scipy event times, or the long-run dE_max(inf) (the paper's value is in TABLE2).
 TABLE2_MISMATCHES = {
     # E-001-T2-55: neither 16 N m at 55 deg (19.697, 32.509, 43.299) nor the printed
     # (9.18, -13.01) (19.717, 32.675, 43.288) gives the row; its t(w1,min) = 19.75
     # repeats row 60's (copied/shifted).
-    (55.0, "t_min"): (19.75, 19.697),
-    (55.0, "t_sep"): (32.81, 32.509),
-    (55.0, "t_w3"): (43.03, 43.299),
+    (55.0, "t_min"): 19.697,
+    (55.0, "t_sep"): 32.509,
+    (55.0, "t_w3"): 43.299,
     # E-001-T2-65: t(w3=0) of row 65 is 66.77 s (the slow zone's first row; no zero at 53).
-    (65.0, "t_w3"): (53.0, 66.773),
-    # (not yet in ERRATA.md) t(w3=0) of row 50: 39.592 s (printed torque: 39.624), not 39.56.
-    (50.0, "t_w3"): (39.56, 39.592),
+    (65.0, "t_w3"): 66.773,
+    # E-001-T2-50: t(w3=0) of row 50 is 39.592 s (printed torque: 39.624), not 39.56.
+    (50.0, "t_w3"): 39.592,
     # E-001-T2-dE: the printed values are approximate (finite-time readings); against the
     # long runs, 45, 50.5, 51, 60, 65 and 70 miss by more than one unit of the last digit.
-    (45.0, "dE"): (3.5, 3.634),
-    (50.5, "dE"): (1.135, 1.130),
-    (51.0, "dE"): (1.14, 1.1277),
-    (60.0, "dE"): (3.25, 2.9976),
-    (65.0, "dE"): (2.2, 2.0928),
-    (70.0, "dE"): (0.11, 0.0848),
+    (45.0, "dE"): 3.634,
+    (50.5, "dE"): 1.130,
+    (51.0, "dE"): 1.1277,
+    (60.0, "dE"): 2.9976,
+    (65.0, "dE"): 2.0928,
+    (70.0, "dE"): 0.0848,
 }
 
 
@@ -238,10 +238,10 @@ def test_table2_event_times(row):
             if ev is None:
                 ev = ref.reference_events(ref.PAPER_INERTIA, OMEGA0_NP, T)
             want = {"t_min": ev.t_first_min_w1, "t_sep": ev.t_sep, "t_w3": ev.t_w3_zero}[q]
-            p, ours = TABLE2_MISMATCHES[(alpha, q)]
+            ours = TABLE2_MISMATCHES[(alpha, q)]
             assert got[q] == pytest.approx(want, abs=1e-6)
             assert got[q] == pytest.approx(ours, abs=0.001)
-            assert abs(got[q] - p) > tol[q], f"{alpha} {q}: now matches the paper"
+            assert abs(got[q] - paper[q]) > tol[q], f"{alpha} {q}: now matches the paper"
         else:
             assert got[q] == pytest.approx(paper[q], abs=tol[q]), (alpha, q)
 

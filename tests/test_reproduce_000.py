@@ -1,13 +1,14 @@
 """Paper 000 reproduction items (flatspin_jax.reproduce.paper000), all built once in quick
 mode: every PNG is written, no number deviates without an ERRATA.md tag, and Table 1 matches
-the published values (typed again here, as in tests/test_analytic_000.py; rows
-C/D and 2A's Omega_c^2 explained by E-000-T1-w10 and E-000-T1-CD)."""
+the published values (analytic.published, as in tests/test_analytic_000.py; rows C/D and
+2A's Omega_c^2 explained by E-000-T1-w10 and E-000-T1-CD)."""
 
 import os
 import re
 
 import pytest
 
+from flatspin_jax.analytic.published import TABLE1_000, TABLE1_001
 from flatspin_jax.reproduce.common import Item
 
 ERRATA = os.path.join(os.path.dirname(__file__), os.pardir, "ERRATA.md")
@@ -52,17 +53,8 @@ def test_errata_tags_exist(items):
                 assert n.errata in known, (item.id, n.key, n.errata)
 
 
-TABLE1 = {  # 000 Table 1 as printed: (u0 deg, Omega_c^2, T1* N m, u* deg)
-    "flat": (90.0, 0.05832, 16.22, 23.22),
-    "1A": (73.45, 0.06253, 18.98, 30.95),
-    "1B": (106.55, 0.05032, 11.47, 16.12),
-    "1C": (90.0, 0.05385, 14.12, 20.53),
-    "1D": (90.0, 0.05385, 14.12, 20.53),
-    "2A": (35.26, 0.05120, 15.83, 35.26),
-    "2B": (144.74, 0.03458, 2.245, 3.843),
-    "2C": (90.0, 0.03516, 3.701, 6.367),
-    "2D": (90.0, 0.03516, 3.701, 6.367),
-}
+#: 000 Table 1 as printed (analytic.published): case -> (u0 deg, Omega_c^2, T1* N m, u* deg).
+TABLE1 = {case: tuple(float(v) for v in row[3:]) for case, row in TABLE1_000.items()}
 # The values the equations give where the printed digits differ (ERRATA.md E-000-T1-CD).
 DERIVED = {("1C", "Oc2"): 0.053765, ("1C", "u*"): 20.513, ("2A", "Oc2"): 0.051195,
            ("2C", "Oc2"): 0.035102, ("2C", "T1*"): 3.6924, ("2C", "u*"): 6.3527}
@@ -93,7 +85,9 @@ def test_key_figure_numbers(items):
     nums = {(i.id, n.key): n for i in items.values() for n in i.numbers}
     assert nums[("000-fig6", "u_sep")].status == "ok"  # 10.93 deg
     assert nums[("000-fig12", "t_w1_max")].status == "ok"  # about 5.6 s
-    assert nums[("000-fig11", "t_u0")].computed == pytest.approx(55.527, abs=2e-3)  # 001 T1
+    # t_u0 is 001 Table 1's t(w3 = 0) of the same run (E-000-F11)
+    t_w3_001 = float(TABLE1_001["T*"]["times"][2])
+    assert nums[("000-fig11", "t_u0")].computed == pytest.approx(t_w3_001, abs=2e-3)
     assert nums[("000-fig8", "1D.u_max")].computed == pytest.approx(96.098, abs=5e-4)
     assert nums[("000-fig15", "nu_u0")].computed == pytest.approx(77.886, abs=5e-3)
     assert nums[("000-fig10", "max_dw1")].computed < 1e-9

@@ -1,6 +1,6 @@
 """001 reproduction builders (flatspin_jax.reproduce.paper001) in quick mode: every item
 writes non-empty PNGs, every published number is within its printed precision or carries
-an errata tag, and Tables 1-2 agree with the published values."""
+an errata tag, and Tables 1-2 agree with the published values (analytic.published)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,11 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
+from flatspin_jax.analytic.published import (  # noqa: E402
+    TABLE1_001,
+    TABLE1_001_EVENTS,
+    TABLE2_001,
+)
 from flatspin_jax.reproduce import paper001  # noqa: E402
 
 PAPER_ORDER = ["001-table1", "001-table2", "001-fig1", "001-fig2", "001-fig3", "001-fig4",
@@ -48,11 +53,11 @@ def _by_key(item):
 
 def test_table1_against_published(items):
     nums = _by_key(items["001-table1"])
-    for col, spec in paper001.TABLE1.items():
-        for (key, _), printed in zip(paper001._EV_ROWS, spec["times"], strict=True):
+    for col, spec in TABLE1_001.items():
+        for (key, _), printed in zip(TABLE1_001_EVENTS, spec["times"], strict=True):
             n = nums[f"{col}/{key}"]
             assert n.published == printed and n.status == "ok", (col, key, n.computed)
-        for key, _ in paper001._EV_ROWS:
+        for key, _ in TABLE1_001_EVENTS:
             assert nums[f"{col}/w1@{key}"].status == "ok", (col, key)
         assert nums[f"{col}/dE_initial"].status == "ok"
         assert nums[f"{col}/dE_final"].status == "ok"
@@ -63,7 +68,7 @@ def test_table1_against_published(items):
 def test_table2_against_published(items):
     nums = _by_key(items["001-table2"])
     for a in paper001.QUICK_TABLE2_ROWS:
-        (T1, T2), tmin, tsep, tw3, dE = paper001.TABLE2[a]
+        (T1, T2), tmin, tsep, tw3, dE = TABLE2_001[a]
         for q, printed in (("T1", T1), ("T2", T2), ("t_min", tmin), ("t_sep", tsep),
                            ("t_w3", tw3), ("dE", dE)):
             n = nums[f"{a:g}/{q}"]
@@ -74,5 +79,5 @@ def test_table2_against_published(items):
             else:
                 assert n.errata == tag
     # rows whose times reproduce: within one unit of the printed digit
-    assert abs(nums["50.5/t_sep"].computed - 29.10) <= 0.01
-    assert abs(nums["70/t_w3"].computed - 180.0) <= 1.0
+    assert abs(nums["50.5/t_sep"].computed - float(TABLE2_001[50.5][2])) <= 0.01
+    assert abs(nums["70/t_w3"].computed - float(TABLE2_001[70.0][3])) <= 1.0

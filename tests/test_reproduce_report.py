@@ -1,31 +1,51 @@
-"""The reproduction report (issue 5): a reduced run (quick mode: small grids, short horizons,
-shared with test_reproduce_000/001 through conftest.quick_reproduction) whose report.json
-numbers are checked against published values transcribed here from the papers' text
-(independently of the transcriptions in flatspin_jax/reproduce/), and whose report.md shows
-every figure, counts no unexplained deviation and resolves every errata link."""
+"""The reproduction report: a reduced run (quick mode: small grids, short horizons, shared
+with test_reproduce_000/001 through conftest.quick_reproduction) whose report.json numbers
+are checked against the papers' printed values (flatspin_jax.analytic.published), and whose
+report.md shows every figure, counts no unexplained deviation and resolves every errata
+link."""
 
 import json
 import os
 
 import pytest
 
-# Published values, typed from ../shared/seeds/: (item id, number key) -> (printed, status)
-# where status "ok" means the paper's digits reproduce and "explained" names the ERRATA.md
-# entry that says why not.
+from flatspin_jax.analytic.published import (
+    TABLE1_000,
+    TABLE1_000_COLUMNS,
+    TABLE1_001,
+    TABLE1_001_EVENTS,
+    TABLE2_001,
+)
+
+_T1 = dict(zip(TABLE1_000_COLUMNS, range(len(TABLE1_000_COLUMNS)), strict=True))
+_EV = {key: i for i, (key, _) in enumerate(TABLE1_001_EVENTS)}
+
+
+def _t000(case, col):
+    return TABLE1_000[case][_T1[col]]
+
+
+def _t001(col, event):
+    return TABLE1_001[col]["times"][_EV[event]]
+
+
+# Published values (analytic.published, typed from the papers): (item id, number key) ->
+# (printed, status) where status "ok" means the paper's digits reproduce and "explained"
+# names the ERRATA.md entry that says why not.
 PUBLISHED = {
-    ("000-table1", "flat.T1*"): ("16.22", "ok"),
-    ("000-table1", "1A.T1*"): ("18.98", "ok"),
-    ("000-table1", "1B.T1*"): ("11.47", "ok"),
-    ("000-table1", "2B.T1*"): ("2.245", "ok"),
-    ("000-table1", "flat.u*"): ("23.22", "ok"),
-    ("000-table1", "2C.T1*"): ("3.701", "explained"),  # E-000-T1-CD: 3.6924 by DOP853 too
-    ("001-table1", "10,-10/t_first_min_w1"): ("20.133", "ok"),
-    ("001-table1", "10,-10/t_sep"): ("35.6", "ok"),
-    ("001-table1", "10,-10/t_w3_zero"): ("43.242", "ok"),
-    ("001-table1", "10,-10/dE_final"): ("4.875", "ok"),
-    ("001-table1", "T*/t_sep"): ("53.188", "explained"),  # E-001-T1-Tstar (T* digits)
-    ("001-table2", "50.5/t_sep"): ("29.10", "ok"),
-    ("001-table2", "50.5/t_min"): ("19.23", "ok"),
+    ("000-table1", "flat.T1*"): (_t000("flat", "T1*"), "ok"),
+    ("000-table1", "1A.T1*"): (_t000("1A", "T1*"), "ok"),
+    ("000-table1", "1B.T1*"): (_t000("1B", "T1*"), "ok"),
+    ("000-table1", "2B.T1*"): (_t000("2B", "T1*"), "ok"),
+    ("000-table1", "flat.u*"): (_t000("flat", "u*"), "ok"),
+    ("000-table1", "2C.T1*"): (_t000("2C", "T1*"), "explained"),  # E-000-T1-CD: 3.6924
+    ("001-table1", "10,-10/t_first_min_w1"): (_t001("10,-10", "t_first_min_w1"), "ok"),
+    ("001-table1", "10,-10/t_sep"): (_t001("10,-10", "t_sep"), "ok"),
+    ("001-table1", "10,-10/t_w3_zero"): (_t001("10,-10", "t_w3_zero"), "ok"),
+    ("001-table1", "10,-10/dE_final"): (TABLE1_001["10,-10"]["dE"][1], "ok"),
+    ("001-table1", "T*/t_sep"): (_t001("T*", "t_sep"), "explained"),  # E-001-T1-Tstar
+    ("001-table2", "50.5/t_sep"): (TABLE2_001[50.5][2], "ok"),
+    ("001-table2", "50.5/t_min"): (TABLE2_001[50.5][1], "ok"),
 }
 
 

@@ -23,13 +23,23 @@ def phases(paper_craft):
                        check_t_end=120.0)
 
 
+#: 000 Table 1 rows 2C/2D print T1* = 3.701 N m; eqs. (25)-(27) and a DOP853 threshold
+#: bisection both give 3.6924 N m (ERRATA E-000-T1-CD).
+T1_STAR_2CD = 3.6924
+
+
 def test_phase_sweep_reproduces_table1(phases):
     for nu in phases["nu"]:
         paper = TABLE1_T1_STAR[nu["nu_deg"]]
         assert set(nu["table1"]) == {"0", "90", "180", "270"}
         for p, v in nu["table1"].items():
-            # printed to 4 significant figures (2C/2D: 3.692, ERRATA for the printed 3.701)
-            assert v["T1_star"] == pytest.approx(paper[float(p)], abs=6e-3), (nu["nu_deg"], p)
+            assert v["paper"] == paper[float(p)]
+            if nu["nu_deg"] == 60.0 and float(p) in (90.0, 270.0):
+                assert v["T1_star"] == pytest.approx(T1_STAR_2CD, abs=5e-5)
+            else:
+                # printed to 4 significant figures: half a unit of the last digit
+                assert v["T1_star"] == pytest.approx(paper[float(p)], abs=5e-3), (
+                    nu["nu_deg"], p)
 
 
 def test_phase_sweep_symmetry(phases):

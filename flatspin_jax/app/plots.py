@@ -6,13 +6,19 @@ import math
 
 import numpy as np
 
-__all__ = ["MOTION_COLORS", "plot_recovery", "plot_zone_map"]
+from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rad_s_to_rpm
+from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, NO_RECOVERY, SLOW_RECOVERY
 
-#: One colour per motion class, used consistently across figures.
+__all__ = ["MOTION_COLORS", "agg_pyplot", "plot_recovery", "plot_zone_map"]
+
+_NO, _FAST, _SLOW = (MOTION_NAMES[c] for c in (NO_RECOVERY, FAST_RECOVERY, SLOW_RECOVERY))
+
+#: One colour per motion class (its recovery.classify name), used consistently across
+#: figures.
 MOTION_COLORS = {
-    "no_recovery": "#e6862e",
-    "fast_recovery": "#1f4e9c",
-    "slow_recovery": "#7fb3e6",
+    _NO: "#e6862e",
+    _FAST: "#1f4e9c",
+    _SLOW: "#7fb3e6",
 }
 
 _EVENTS = [
@@ -23,7 +29,9 @@ _EVENTS = [
 ]
 
 
-def _agg():
+def agg_pyplot():
+    """matplotlib.pyplot on the Agg backend (no display needed) unless a backend was
+    chosen already; every figure of the package draws through it."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -32,13 +40,24 @@ def _agg():
     return plt
 
 
+def _finish(fig, path, *, dpi=120, close=False):
+    """Lay out ``fig`` and save it as a PNG when ``path`` is given (then close it if
+    ``close``: the studies' figures are written, not shown); returns it."""
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=dpi)
+        if close:
+            agg_pyplot().close(fig)
+    return fig
+
+
 def plot_recovery(times, omegas, dE_max, events: dict, *, title: str = "", path=None,
                   dE_max_final=None, t_s=None, m1=None):
     """w1, w2, w3 [rad/s] and dE_max [N m] against time [s] with the events marked
     (as 001 Figs. 7-8). ``events`` maps metric names (t_sep, ...) to times or None.
     Returns the figure; saves a PNG when ``path`` is given.
     """
-    plt = _agg()
+    plt = agg_pyplot()
     times = np.asarray(times)
     omegas = np.asarray(omegas)
     found = {k: events.get(k) for k, _, _ in _EVENTS}
@@ -87,10 +106,7 @@ def plot_recovery(times, omegas, dE_max, events: dict, *, title: str = "", path=
     ax2.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _finish(fig, path)
 
 
 #: Zone colours beyond MOTION_COLORS: the periodic solutions on the torque axes (a line, red
@@ -113,14 +129,14 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
     the right (001 sec. 3.1). ``label`` describes the initial state in the title.
     Returns the figure; saves a PNG when ``path`` is given.
     """
-    plt = _agg()
+    plt = agg_pyplot()
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     from ..batch.zonemap import ZONE_NAMES, ZONE_ORDER
 
-    colors = {**{"no_recovery_divergent": MOTION_COLORS["no_recovery"]}, **MOTION_COLORS,
+    colors = {**{"no_recovery_divergent": MOTION_COLORS[_NO]}, **MOTION_COLORS,
               **ZONE_EXTRA_COLORS}
     t1, t2 = np.asarray(zmap.t1), np.asarray(zmap.t2)
     Z = zmap.grid()
@@ -185,8 +201,8 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
     counts = zmap.counts()
     total = max(1, sum(counts.values()))
     explain = {
-        "fast_recovery": "fast recovery (crossing in the 1st nutation revolution)",
-        "slow_recovery": "slow recovery (crossing after the 2nd min of $\\omega_1$)",
+        _FAST: "fast recovery (crossing in the 1st nutation revolution)",
+        _SLOW: "slow recovery (crossing after the 2nd min of $\\omega_1$)",
         "no_recovery_divergent": "no recovery, divergent (spin-up about z, 001 Fig. 3)",
         "no_recovery_periodic": "no recovery, periodic (single-axis torque, 001 §3.2)",
         "no_recovery_pending": f"no crossing by t = {zmap.t_end:g} s "
@@ -215,17 +231,14 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
               fontsize=8, frameon=False)
     if title is None:
         inertia = zmap.settings.get("inertia")
-        rpm = float(zmap.Omega0) * 60.0 / (2.0 * math.pi)
+        rpm = rad_s_to_rpm(float(zmap.Omega0))
         body = ("A, B, C = {:g}, {:g}, {:g} kg m$^2$".format(*inertia) if inertia else "")
         state = label or f"flat spin {rpm:g} rpm"
         title = (f"Zones of motion under an equatorial torque (001 Fig. 2)\n{body}; {state}; "
                  f"t$_{{end}}$ = {zmap.t_end:g} s; {Z.shape[0]} x {Z.shape[1]} cells")
     ax.set_title(title, fontsize=10, pad=34)
     ax.grid(alpha=0.25, lw=0.5)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=130)
-    return fig
+    return _finish(fig, path, dpi=130)
 
 
 # -- studies (flatspin_jax.app.studies) -------------------------------------------------------
@@ -249,7 +262,7 @@ def _motion_scatter(ax, x, y, motion_names, *, size=22, zorder=3, labelled=None)
 def plot_polar_sweep(result: dict, *, path=None):
     """001 Figs. 9-10: numerical dE_max(inf) (points coloured by motion class) and the
     Fresnel asymptote eq. 48 (dashed) on each torque line of :func:`studies.polar_sweep`."""
-    plt = _agg()
+    plt = agg_pyplot()
     curves = result["curves"]
     n = len(curves)
     ncol = 2
@@ -270,12 +283,12 @@ def plot_polar_sweep(result: dict, *, path=None):
         if np.any(bad & np.isfinite(fres)):
             ax.scatter(x[bad], fres[bad], marker="x", color="#d62728", s=28, zorder=4,
                        label="eq. (48) not applicable (slow / no recovery)")
-        nor = np.array([m == "no_recovery" for m in names])
+        nor = np.array([m == _NO for m in names])
         if np.any(nor):
             ax.scatter(x[nor], np.zeros(int(nor.sum())), marker="v", s=30,
-                       color=MOTION_COLORS["no_recovery"], edgecolor="k", linewidth=0.4,
+                       color=MOTION_COLORS[_NO], edgecolor="k", linewidth=0.4,
                        zorder=4, label="no recovery (no dE_max(inf); drawn at 0)"
-                       if "no_recovery" not in labelled else None)
+                       if _NO not in labelled else None)
         if c["kind"] == "polar":
             ax.set_xlabel(r"torque angle $\alpha$ [deg]")
             head = f"|T| = {c['fixed']:g} N m"
@@ -292,23 +305,17 @@ def plot_polar_sweep(result: dict, *, path=None):
         ax.legend(fontsize=7.5, loc="best")
     for ax in axes.ravel()[n:]:
         ax.set_visible(False)
-    rpm = result.get("spin_rpm", 5.0)
+    rpm = result.get("spin_rpm", PAPER_SPIN_RPM)
     A, B, C = result["inertia"]
     fig.suptitle(f"dE_max(inf): numerical (t_end = {result['t_end']:g} s) vs Fresnel asymptote; "
                  f"A, B, C = {A:g}, {B:g}, {C:g} kg m$^2$, flat spin {rpm:g} rpm", fontsize=11)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-    return fig
+    return _finish(fig, path, dpi=120, close=True)
 
 
 def plot_phase_sweep(result: dict, *, path=None):
     """Critical torque T1* against nutation phase (000 Table 1 cases marked), and t_sep,
     dE_max(inf) under the fixed equatorial torque, from :func:`studies.phase_sweep`."""
-    plt = _agg()
-    from ..recovery.classify import MOTION_NAMES
-
+    plt = agg_pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(8.5, 10.5), sharex=True)
     ph = np.asarray(result["phase_deg"], float)
     styles = ["-", "--", ":", "-."]
@@ -354,18 +361,14 @@ def plot_phase_sweep(result: dict, *, path=None):
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7.5, loc="best")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-    return fig
+    return _finish(fig, path, dpi=120, close=True)
 
 
 def plot_inertia_triangle(result: dict, *, path=None, levels=(0.25, 0.5, 0.75, 1.0, 2.0)):
     """000 Fig. A.1: I_nor = I_ref/C and T1*/(C Omega0^2) over the inertia triangle
     x = A/C, y = B/C, with curves of constant I_nor (eq. A.1), the loci I_ref = A and
     I_ref = B, the triangle border and the paper craft, from :func:`studies.inertia_triangle`."""
-    plt = _agg()
+    plt = agg_pyplot()
     from matplotlib.colors import LogNorm
 
     from .studies import inor_level_curve
@@ -404,7 +407,8 @@ def plot_inertia_triangle(result: dict, *, path=None, levels=(0.25, 0.5, 0.75, 1
         ax.plot([0, 0.5, 1, 0], [1, 0.5, 1, 1], color="k", lw=2, label="feasible triangle")
         p = result["paper"]
         ax.plot(p["x"], p["y"], "*", color="#d62728", ms=14, mec="k",
-                label=f"paper craft (200, 300, 400): $I_{{nor}}$ = {p['I_nor']:.4f}, "
+                label="paper craft ({:g}, {:g}, {:g}): ".format(*PAPER_INERTIA)
+                      + f"$I_{{nor}}$ = {p['I_nor']:.4f}, "
                       f"$T_1^*$ = {p['T1_star']:.4f} N m")
         ax.set_xlim(0, 1)
         ax.set_ylim(0.5, 1.0)
@@ -414,11 +418,7 @@ def plot_inertia_triangle(result: dict, *, path=None, levels=(0.25, 0.5, 0.75, 1
         ax.legend(fontsize=7, loc="lower left", framealpha=0.9)
     fig.suptitle(f"Inertia triangle (000 Fig. A.1); T1* normalized by C Omega0^2, "
                  f"any C, Omega0 (here {result['spin_rpm']:g} rpm)", fontsize=11)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-    return fig
+    return _finish(fig, path, dpi=120, close=True)
 
 __all__ += ["plot_polar_sweep", "plot_phase_sweep", "plot_inertia_triangle"]
 
@@ -429,7 +429,7 @@ def plot_design_trajectory(times, omegas, dE_max, nu_coast_deg, events: dict, *,
     the nutation the free motion would keep if the thruster were cut at t [deg], against
     time [s], with the events, the cut-off t_off and the bound nu_max. The thruster is on
     until t_off and off after it (flat lines of dE_max and nu)."""
-    plt = _agg()
+    plt = agg_pyplot()
     times, omegas = np.asarray(times), np.asarray(omegas)
     fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True,
                              gridspec_kw={"height_ratios": [3, 2, 2]})
@@ -464,16 +464,13 @@ def plot_design_trajectory(times, omegas, dE_max, nu_coast_deg, events: dict, *,
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=7)
     fig.suptitle(title or "Recommended recovery: thruster on until $t_{off}$, free motion after")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _finish(fig, path)
 
 
 def _energy_curves(inertia, levels, n=181):
     """Curves of constant normalised energy e = sum h_i^2 / (2 I_i) on the unit momentum
     sphere |h| = 1, as lists of (m, 3) arrays, one list per level."""
-    plt = _agg()
+    plt = agg_pyplot()
     th = np.linspace(0.0, np.pi, n)
     ph = np.linspace(-np.pi, np.pi, 2 * n)
     TH, PH = np.meshgrid(th, ph, indexing="ij")
@@ -521,7 +518,7 @@ def plot_momentum_sphere(inertia, omegas=None, *, times=None, t_sep=None, n_leve
     (red, through +-y), and, when ``omegas`` (n, 3) [rad/s] is given, the recovery
     trajectory h(t) (purple before the separatrix crossing ``t_sep`` [s], blue after),
     drawn up to sample ``upto``. ``inertia`` = (A, B, C) [kg m^2]."""
-    plt = _agg()
+    plt = agg_pyplot()
     A, B, C = (float(v) for v in inertia)
     e_lo, e_sep, e_hi = 1 / (2 * C), 1 / (2 * B), 1 / (2 * A)
     about_z = list(np.linspace(e_lo, e_sep, n_levels // 2 + 2)[1:-1])
@@ -533,13 +530,13 @@ def plot_momentum_sphere(inertia, omegas=None, *, times=None, t_sep=None, n_leve
     else:
         fig = ax.figure
     _sphere_axes(ax, title)
-    for levels, col, lw in ((about_z, "0.55", 0.7), (about_x, MOTION_COLORS["slow_recovery"],
+    for levels, col, lw in ((about_z, "0.55", 0.7), (about_x, MOTION_COLORS[_SLOW],
                                                       0.8), ([e_sep], "#d62728", 1.4)):
         for curves in _energy_curves((A, B, C), levels):
             for c in curves:
                 ax.plot(c[:, 0], c[:, 1], c[:, 2], color=col, lw=lw)
     ax.plot([], [], color="0.55", lw=0.7, label="constant energy, motion about z")
-    ax.plot([], [], color=MOTION_COLORS["slow_recovery"], lw=0.8,
+    ax.plot([], [], color=MOTION_COLORS[_SLOW], lw=0.8,
             label="constant energy, motion about x")
     ax.plot([], [], color="#d62728", lw=1.4, label="separatrix $E = H^2/2B$")
     if omegas is not None:
@@ -556,7 +553,7 @@ def plot_momentum_sphere(inertia, omegas=None, *, times=None, t_sep=None, n_leve
             ax.plot(hb[:, 0], hb[:, 1], hb[:, 2], color="#7f3f98", lw=1.2,
                     label="recovery, before the crossing")
         if len(ha):
-            ax.plot(ha[:, 0], ha[:, 1], ha[:, 2], color=MOTION_COLORS["fast_recovery"],
+            ax.plot(ha[:, 0], ha[:, 1], ha[:, 2], color=MOTION_COLORS[_FAST],
                     lw=1.2, label="recovery, after the crossing")
         ax.scatter(*h[0], color="k", s=25, label="start (flat spin)")
         if k > 0:
@@ -577,7 +574,7 @@ def plot_inertial_attitude(att, *, t_sep=None, t_off=None, path=None, title=None
     between x and H (nutation about x) and between z and H (about z) [deg] against time
     [s]. ``att`` is an :class:`~flatspin_jax.recovery.attitude.AttitudeTrajectory`. The z-axis
     tip is left out of the sphere (it mirrors the x axis) but its angle to H is plotted."""
-    plt = _agg()
+    plt = agg_pyplot()
     ts = np.asarray(att.ts)
     x, z, H = np.asarray(att.x_axis), np.asarray(att.z_axis), np.asarray(att.H_inertial)
     h = H / np.linalg.norm(H, axis=1, keepdims=True)
@@ -603,7 +600,7 @@ def plot_inertial_attitude(att, *, t_sep=None, t_off=None, path=None, title=None
     ang_x = np.degrees(np.arccos(np.clip(np.sum(x * h, 1), -1, 1)))
     ang_z = np.degrees(np.arccos(np.clip(np.sum(z * h, 1), -1, 1)))
     drift = np.degrees(np.arccos(np.clip(h @ h[0], -1, 1)))
-    ax2.plot(ts, ang_x, color=MOTION_COLORS["fast_recovery"], lw=0.9,
+    ax2.plot(ts, ang_x, color=MOTION_COLORS[_FAST], lw=0.9,
              label="angle (x, H): nutation about x")
     ax2.plot(ts, ang_z, color="#2ca02c", lw=0.9, label="angle (z, H): nutation about z")
     ax2.plot(ts, drift, color="k", lw=1.2, ls="--", label="angle (H(t), H(0)): H turns")
@@ -618,10 +615,7 @@ def plot_inertial_attitude(att, *, t_sep=None, t_off=None, path=None, title=None
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=7, loc="center right")
     fig.suptitle(title or "Recovery seen from inertial space")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _finish(fig, path)
 
 
 def plot_cone_landscape(landscape: dict, *, optimum_tilt_deg=None, path=None, title=None):
@@ -632,7 +626,7 @@ def plot_cone_landscape(landscape: dict, *, optimum_tilt_deg=None, path=None, ti
     cone boundary, the nominal direction and (``optimum_tilt_deg``) the optimum marked.
     Returns the figure; saves a PNG when ``path`` is given.
     """
-    plt = _agg()
+    plt = agg_pyplot()
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
@@ -641,7 +635,7 @@ def plot_cone_landscape(landscape: dict, *, optimum_tilt_deg=None, path=None, ti
     dE = np.asarray(landscape["dE_max_final"], float)
     code = np.asarray(landscape["motion"])
     c = float(landscape["cone_half_angle_deg"])
-    fast = code == 1
+    fast = code == FAST_RECOVERY
     fig, ax = plt.subplots(figsize=(7.4, 6.2))
     # Arrays are indexed [a, b]: transpose so that a runs along x.
     dE_fast = np.where(fast, dE, np.nan)
@@ -658,7 +652,7 @@ def plot_cone_landscape(landscape: dict, *, optimum_tilt_deg=None, path=None, ti
         ct = ax.contour(a, b, dE_fast.T, levels=levels, colors="0.25", linewidths=0.6)
         ax.clabel(ct, fmt="%.3g", fontsize=7)
         fig.colorbar(pm, ax=ax, label=r"$\Delta E_{max}(\infty)$ [N m] (fast recoveries)")
-    for name, k in (("slow_recovery", 2), ("no_recovery", 0)):
+    for name, k in ((_SLOW, SLOW_RECOVERY), (_NO, NO_RECOVERY)):
         mask = np.where(code == k, 1.0, np.nan)
         if np.any(np.isfinite(mask)):
             ax.pcolormesh(a, b, mask.T, cmap=ListedColormap([MOTION_COLORS[name]]),
@@ -672,7 +666,7 @@ def plot_cone_landscape(landscape: dict, *, optimum_tilt_deg=None, path=None, ti
                 label=f"optimum ({oa:.2f}, {ob:.2f}) deg")
     handles, _ = ax.get_legend_handles_labels()
     handles += [Patch(color=MOTION_COLORS[n], label=n.replace("_", " "))
-                for n, k in (("slow_recovery", 2), ("no_recovery", 0)) if np.any(code == k)]
+                for n, k in ((_SLOW, SLOW_RECOVERY), (_NO, NO_RECOVERY)) if np.any(code == k)]
     ax.legend(handles=handles, fontsize=8, loc="upper right")
     ax.set_xlabel("in-plane tilt $a$ [deg] (along $e_1$)")
     ax.set_ylabel("out-of-plane tilt $b$ [deg] (along $e_2$)")
@@ -684,10 +678,7 @@ def plot_cone_landscape(landscape: dict, *, optimum_tilt_deg=None, path=None, ti
                  f"{T0[2]:.2f}) N m, t_end = {landscape.get('t_end', float('nan')):g} s",
                  fontsize=10)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=130)
-    return fig
+    return _finish(fig, path, dpi=130)
 
 
 # -- design fronts and robust designs (flatspin_jax.design.pareto / .robust) --------------
@@ -713,12 +704,12 @@ def plot_pareto(result, *, path=None, mark=None):
     magnitude, dE_max_final, t_sep) adds a star for a chosen design in both panels.
     ``result`` is a ParetoResult or its ``to_json()``. Saves a PNG when ``path`` is given.
     """
-    plt = _agg()
+    plt = agg_pyplot()
     mags = _floats(_field(result, "magnitudes"))
     g_alpha = _floats(_field(result, "grid_alpha_deg"))
     g_code = np.asarray(_field(result, "grid_motion"), int)
-    fast = g_code == 1
-    colour = MOTION_COLORS["fast_recovery"]
+    fast = g_code == FAST_RECOVERY
+    colour = MOTION_COLORS[_FAST]
     panels = [
         ("dE_max_final", "alpha_dE_deg", "on_front_dE", "grid_dE",
          "$\\Delta E_{max}(\\infty)$ [N m]", "least residual $\\Delta E_{max}(\\infty)$"),
@@ -745,9 +736,9 @@ def plot_pareto(result, *, path=None, mark=None):
                         fontsize=7, color="0.25")
         bad = ~np.isfinite(vals)
         for m in mags[bad]:
-            ax.axvline(m, color=MOTION_COLORS["no_recovery"], ls=":", lw=1.0)
+            ax.axvline(m, color=MOTION_COLORS[_NO], ls=":", lw=1.0)
         if np.any(bad):
-            ax.plot([], [], ":", color=MOTION_COLORS["no_recovery"],
+            ax.plot([], [], ":", color=MOTION_COLORS[_NO],
                     label="|T| without a fast direction")
         if mark is not None:
             ax.scatter([mark["magnitude"]], [mark[key]], marker="*", s=220, color="#d62728",
@@ -766,15 +757,11 @@ def plot_pareto(result, *, path=None, mark=None):
     s = _field(result, "settings")
     A, B, C = s["inertia"]
     w = s["omega0"]
-    rpm = math.sqrt(sum(x * x for x in w)) * 60.0 / (2.0 * math.pi)
+    rpm = rad_s_to_rpm(math.sqrt(sum(x * x for x in w)))
     fig.suptitle(f"Pareto fronts of the equatorial recovery torque; A, B, C = {A:g}, {B:g}, "
                  f"{C:g} kg m$^2$, |$\\omega_0$| = {rpm:.3g} rpm, t$_{{end}}$ = "
                  f"{s['t_end']:g} s", fontsize=11)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-    return fig
+    return _finish(fig, path, dpi=120, close=True)
 
 
 def plot_robust(result, *, path=None):
@@ -783,7 +770,7 @@ def plot_robust(result, *, path=None):
     outside the robust feasible set shaded, both optima marked (top); and the two designs
     judged under nominal / expected / worst conditions with the cross-losses (bottom).
     Saves a PNG when ``path`` is given."""
-    plt = _agg()
+    plt = agg_pyplot()
     c = _field(result, "curves")
     a = _floats(c["alpha_deg"])
     feas = np.asarray(c["robust_fast"], bool)
@@ -847,11 +834,7 @@ def plot_robust(result, *, path=None):
                  f"+{cl['robust_design_nominal']:.3g} N m", fontsize=9)
     bx.grid(alpha=0.3, axis="y")
     bx.legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-    return fig
+    return _finish(fig, path, dpi=120, close=True)
 
 
 __all__ += ["plot_pareto", "plot_robust"]

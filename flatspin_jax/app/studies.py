@@ -1,4 +1,4 @@
-"""Parameter studies behind the papers' figures and tables (issue 3 item 4).
+"""Parameter studies behind the papers' figures and tables.
 
 * :func:`polar_sweep` - numerical dE_max(inf) against the Fresnel asymptote (001 eq. 48)
   along the torque lines of 001 Figs. 9-10 (|T| fixed, alpha varying; T1 fixed, T2
@@ -26,32 +26,45 @@ import numpy as np
 
 from ..analytic.equatorial import delta_E_max_asymptotic
 from ..analytic.minor_axis import I_nor, critical_torque, inor_curve
+from ..analytic.published import MEAN_ABS_DIFF_001, TABLE1_000, TABLE1_000_LEVELS
 from ..physics.body import Spacecraft
-from ..physics.states import nutated_state
-from ..physics.torque import polar_torque
-from ..physics.units import rpm_to_rad_s
-from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, SLOW_RECOVERY, motion_code
+from ..physics.states import NUTATION_CASES, nutated_state
+from ..physics.torque import constant_torque, polar_torque
+from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rpm_to_rad_s
+from ..recovery.classify import (
+    FAST_RECOVERY,
+    MOTION_NAMES,
+    NO_RECOVERY,
+    SLOW_RECOVERY,
+    motion_code,
+)
 from ..recovery.events import recovery_metrics
 
 __all__ = [
+    "study_parser",
     "write_study",
     "to_jsonable",
     "batch_metrics",
     "polar_sweep",
     "phase_sweep",
     "inertia_triangle",
+    "inor_level_curve",
+    "fresnel_curve",
+    "phase_state",
     "PAPER_MEAN_ABS_DIFF",
     "TABLE1_T1_STAR",
 ]
 
-#: 001 sec. 5.5: average absolute differences [N m] between numerical and eq. 48.
-PAPER_MEAN_ABS_DIFF = {"|T|=30": 1.5, "|T|=16": 16.4, "T1=20": 7.0, "T1=30": 5.5}
+#: 001 sec. 5.5: average absolute differences [N m] between numerical and eq. 48, by torque
+#: line (analytic.published.MEAN_ABS_DIFF_001 as numbers).
+PAPER_MEAN_ABS_DIFF = {k: float(v) for k, v in MEAN_ABS_DIFF_001.items()}
 
-#: 000 Table 1 T1* [N m] by nu_MAX [deg] and phase [deg] (A 0, C 90, B 180, D 270).
-#: 2C/2D are printed 3.701; the critical-torque solution gives 3.692 (ERRATA.md).
+#: 000 Table 1 T1* [N m] as printed, by nu_MAX [deg] and nutation phase [deg] (cases A 0,
+#: C 90, B 180, D 270: physics.states.NUTATION_CASES). 2C/2D print 3.701; the critical
+#: torque of eqs. (25)-(27) is 3.6924 (ERRATA E-000-T1-CD).
 TABLE1_T1_STAR = {
-    20.0: {0.0: 18.98, 90.0: 14.12, 180.0: 11.47, 270.0: 14.12},
-    60.0: {0.0: 15.83, 90.0: 3.692, 180.0: 2.245, 270.0: 3.692},
+    nu: {float(NUTATION_CASES[case]): float(TABLE1_000[f"{level}{case}"][5]) for case in "ACBD"}
+    for level, nu in zip("12", TABLE1_000_LEVELS, strict=True)  # rows 1x, 2x: nu_MAX [deg]
 }
 
 
@@ -73,15 +86,29 @@ def to_jsonable(obj):
     return obj
 
 
+def study_parser(description: str, default_out):
+    """The command line the experiment scripts share: ``--out DIR`` (default
+    ``default_out``) and ``--json [FILE]`` (see :func:`write_study`); a script adds its own
+    options to the returned :class:`argparse.ArgumentParser`."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--out", default=str(default_out), help="folder for the PNG and JSON")
+    ap.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
+                    help="write the JSON to FILE; without FILE, also print it")
+    return ap
+
+
 def write_study(result: dict, plot, out_dir, name: str, json_arg=None, *, indent=1):
     """Save a study the way the experiment scripts do: ``out_dir/name.png`` drawn by
     ``plot(result, path=...)`` and the JSON of ``result`` in ``out_dir/name.json``, or in
     ``json_arg`` when it is a file name; ``json_arg == "-"`` also prints the JSON.
-    Returns (png path, json path)."""
+    Makes ``out_dir``. Returns (png path, json path)."""
     import json
     import pathlib
 
     out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     png = out / f"{name}.png"
     plot(result, path=png)
     payload = json.dumps(to_jsonable(result), indent=indent)
@@ -124,17 +151,25 @@ def batch_metrics(craft: Spacecraft, omega0s, torques, *, t_end: float = 200.0) 
     return {k: np.asarray(v) for k, v in zip(keys, out, strict=True)}
 
 
-def _curve(craft, omega0, Omega0, torques, x, *, label, kind, fixed, t_end, spread_tol):
-    res = batch_metrics(craft, omega0, torques, t_end=t_end)
-    fres = np.asarray(jax.vmap(lambda T: delta_E_max_asymptotic(craft, Omega0, T))(
-        _f64(torques)))
-    num = res["dE_max_final"]
-    motion = res["motion"]
+def fresnel_curve(craft: Spacecraft, Omega0, torques, x, *, dE_num, dE_spread, t_sep, motion,
+                  label: str, kind: str, fixed: float, spread_tol: float = 0.05) -> dict:
+    """One torque line of 001 Figs. 9-10: the numerical dE_max(inf) [N m] ``dE_num``, with
+    its tail spread ``dE_spread`` [N m], ``t_sep`` [s] and the motion code ``motion``
+    (recovery.classify) of each torque [N m] of ``torques`` (n, 3), against the Fresnel
+    asymptote (001 eq. 48) from a flat spin at ``Omega0`` [rad/s]; ``x`` the abscissa.
+
+    Eq. 48 assumes w1 ~ m1 t from t = 0: a fast recovery (001 sec. 5.4). The mean absolute
+    difference is over all recovered points (as the paper, sec. 5.5) and over the fast ones
+    only; a numerical value whose tail spread exceeds ``spread_tol`` of itself is not yet
+    asymptotic (``converged`` False).
+    """
+    torques = _f64(torques)
+    fres = np.asarray(jax.vmap(lambda T: delta_E_max_asymptotic(craft, Omega0, T))(torques))
+    num = np.asarray(dE_num, float)
+    spread = np.asarray(dE_spread, float)
+    motion = np.asarray(motion, int)
     fast = motion == FAST_RECOVERY
-    # eq. 48 assumes w1 ~ m1 t from t = 0: a fast recovery (001 sec. 5.4). A numerical value
-    # whose tail spread is not small against itself is not yet asymptotic.
-    converged = np.isfinite(num) & (res["dE_max_final_spread"] <= spread_tol * np.abs(num)
-                                    + 1e-3)
+    converged = np.isfinite(num) & (spread <= spread_tol * np.abs(num) + 1e-3)
     both = np.isfinite(num) & np.isfinite(fres)
     diff = np.abs(num - fres)
 
@@ -148,9 +183,9 @@ def _curve(craft, omega0, Omega0, torques, x, *, label, kind, fixed, t_end, spre
         "x": np.asarray(x, dtype=float),
         "torque": np.asarray(torques),
         "dE_num": num,
-        "dE_spread": res["dE_max_final_spread"],
+        "dE_spread": spread,
         "dE_fresnel": fres,
-        "t_sep": res["t_sep"],
+        "t_sep": np.asarray(t_sep, float),
         "motion": motion,
         "motion_name": [MOTION_NAMES[int(c)] for c in motion],
         "eq48_applies": fast & both,
@@ -160,14 +195,22 @@ def _curve(craft, omega0, Omega0, torques, x, *, label, kind, fixed, t_end, spre
         "n_points": int(len(x)),
         "n_fast": int(np.sum(fast)),
         "n_slow": int(np.sum(motion == SLOW_RECOVERY)),
-        "n_no_recovery": int(np.sum(~res["recovered"])),
+        "n_no_recovery": int(np.sum(motion == NO_RECOVERY)),
     }
+
+
+def _curve(craft, omega0, Omega0, torques, x, *, label, kind, fixed, t_end, spread_tol):
+    res = batch_metrics(craft, omega0, torques, t_end=t_end)
+    return fresnel_curve(craft, Omega0, torques, x, dE_num=res["dE_max_final"],
+                         dE_spread=res["dE_max_final_spread"], t_sep=res["t_sep"],
+                         motion=res["motion"], label=label, kind=kind, fixed=fixed,
+                         spread_tol=spread_tol)
 
 
 def polar_sweep(
     craft: Spacecraft | None = None,
     *,
-    spin_rpm: float = 5.0,
+    spin_rpm: float = PAPER_SPIN_RPM,
     magnitudes=(30.0, 16.0),
     alphas_deg=None,
     t1_values=(20.0, 30.0),
@@ -197,7 +240,7 @@ def polar_sweep(
                              kind="polar", fixed=float(mag), t_end=t_end,
                              spread_tol=spread_tol))
     for t1 in t1_values:
-        T = np.stack([np.full_like(t2s, t1), t2s, np.zeros_like(t2s)], axis=1)
+        T = jax.vmap(constant_torque)(_f64(np.stack([np.full_like(t2s, t1), t2s], axis=1)))
         curves.append(_curve(craft, omega0, Omega0, T, t2s, label=f"T1={t1:g}", kind="T2",
                              fixed=float(t1), t_end=t_end, spread_tol=spread_tol))
     return {
@@ -209,9 +252,10 @@ def polar_sweep(
     }
 
 
-def _phase_state(craft, H0, nu, phase):
-    """:func:`nutated_state` with the exact zeros of 000 eqs. 29/32 at multiples of 90 deg
-    (sin pi ~ 1e-16 would move T1* off its w10 = 0 endpoint branch)."""
+def phase_state(craft, H0, nu, phase):
+    """:func:`nutated_state` [rad/s] for H0 [N m s], nutation ``nu`` and ``phase`` [rad],
+    with the exact zeros of 000 eqs. 29/32 at multiples of 90 deg (sin pi ~ 1e-16 would
+    move T1* off its w10 = 0 endpoint branch)."""
     w = nutated_state(craft, H0, nu, phase)
     w1 = jnp.where(jnp.abs(jnp.sin(phase)) < 1e-12, 0.0, w[0])
     w2 = jnp.where(jnp.abs(jnp.cos(phase)) < 1e-12, 0.0, w[1])
@@ -221,7 +265,7 @@ def _phase_state(craft, H0, nu, phase):
 def phase_sweep(
     craft: Spacecraft | None = None,
     *,
-    spin_rpm: float = 5.0,
+    spin_rpm: float = PAPER_SPIN_RPM,
     nus_deg=(20.0, 60.0),
     n_phase: int = 72,
     check_phases_deg=(0.0, 90.0, 180.0, 270.0),
@@ -245,8 +289,8 @@ def phase_sweep(
     out = {"inertia": np.asarray(craft.inertia), "spin_rpm": float(spin_rpm), "H0": float(H0),
            "phase_deg": phases, "torque": np.asarray(torque, float), "t_end": float(t_end),
            "nu": []}
-    crit = jax.jit(jax.vmap(lambda nu, p: critical_torque(craft, _phase_state(craft, H0, nu, p))))
-    states = jax.jit(jax.vmap(lambda nu, p: _phase_state(craft, H0, nu, p)))
+    crit = jax.jit(jax.vmap(lambda nu, p: critical_torque(craft, phase_state(craft, H0, nu, p))))
+    states = jax.jit(jax.vmap(lambda nu, p: phase_state(craft, H0, nu, p)))
     for nu in nus_deg:
         nu_r = _f64(np.full(n_phase, math.radians(nu)))
         ph_r = _f64(np.radians(phases))
@@ -296,7 +340,8 @@ def phase_sweep(
 
 
 def inertia_triangle(
-    *, n: int = 201, spin_rpm: float = 5.0, C: float = 400.0, margin: float = 1e-3
+    *, n: int = 201, spin_rpm: float = PAPER_SPIN_RPM, C: float = PAPER_INERTIA[2],
+    margin: float = 1e-3
 ) -> dict:
     """I_nor = I_ref/C and T1*/(C Omega0^2) [-] of a pure flat spin over the inertia
     triangle x = A/C, y = B/C, x < y < 1, x + y >= 1 (000 Fig. A.1).
@@ -330,7 +375,8 @@ def inertia_triangle(
     return {
         "x": xs, "y": ys, "inside": inside, "I_nor": inor, "T1_star_norm": tn,
         "spin_rpm": float(spin_rpm), "C": float(C),
-        "paper": {"x": 0.5, "y": 0.75, "I_nor": float(I_nor(paper)),
+        "paper": {"x": float(paper.A / paper.C), "y": float(paper.B / paper.C),
+                  "I_nor": float(I_nor(paper)),
                   "T1_star": float(T1p),
                   "T1_star_norm": float(T1p) / (float(paper.C) * Omega0**2)},
     }

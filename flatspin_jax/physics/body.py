@@ -214,11 +214,7 @@ def nutation_angle_x(craft: Spacecraft, omega: ArrayLike) -> Array:
     pi/2 for a flat spin. Uses atan2 so it is defined for w1 <= 0 too.
     """
     h = angular_momentum(craft, omega)
-    # sqrt has an infinite derivative at 0: guard a pure spin.
-    hyz2 = h[..., 1] ** 2 + h[..., 2] ** 2
-    safe = jnp.where(hyz2 > 0, hyz2, 1.0)
-    hyz = jnp.where(hyz2 > 0, jnp.sqrt(safe), 0.0)
-    return jnp.arctan2(hyz, h[..., 0])
+    return jnp.arctan2(_safe_hypot(h[..., 1], h[..., 2]), h[..., 0])
 
 
 def nutation_angle_z(craft: Spacecraft, omega: ArrayLike) -> Array:
@@ -227,10 +223,13 @@ def nutation_angle_z(craft: Spacecraft, omega: ArrayLike) -> Array:
     tan(nu) = sqrt(h_x^2 + h_y^2) / (C w3); 0 for a pure flat spin about +z.
     """
     h = angular_momentum(craft, omega)
-    hxy2 = h[..., 0] ** 2 + h[..., 1] ** 2
-    safe = jnp.where(hxy2 > 0, hxy2, 1.0)
-    hxy = jnp.where(hxy2 > 0, jnp.sqrt(safe), 0.0)
-    return jnp.arctan2(hxy, h[..., 2])
+    return jnp.arctan2(_safe_hypot(h[..., 0], h[..., 1]), h[..., 2])
+
+
+def _safe_hypot(a, b):
+    # sqrt has an infinite derivative at 0: guard a pure spin (gradient 0 there, not NaN).
+    r2 = a**2 + b**2
+    return jnp.where(r2 > 0, jnp.sqrt(jnp.where(r2 > 0, r2, 1.0)), 0.0)
 
 
 def coast_nutation_angle(craft: Spacecraft, omega: ArrayLike) -> Array:

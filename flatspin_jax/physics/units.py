@@ -1,7 +1,8 @@
 """Units and the papers' named constants, defined once for the whole package.
 
-The papers' example spacecraft (000 eq. 23, 001 eq. 5): A, B, C = 200, 300, 400 kg m^2 in a
-pure flat spin of 5 rpm about the major axis z. Every default of the command line, the
+The papers' example spacecraft: A, B, C = 200, 300, 400 kg m^2 (000 eq. 23; 001 names the
+same craft for all its simulations) in a pure flat spin (001 eqs. 5a-c) of 5 rpm about the
+major axis z. Every default of the command line, the
 design job, the studies and the reproduction refers to these names.
 """
 
@@ -13,7 +14,7 @@ __all__ = ["PAPER_INERTIA", "PAPER_SPIN_RPM", "G0", "RPM", "rpm_to_rad_s", "rad_
 
 #: The papers' principal moments of inertia A < B < C [kg m^2] (000 eq. 23).
 PAPER_INERTIA = (200.0, 300.0, 400.0)
-#: The papers' flat-spin rate about +z [rpm] (000 eq. 23, 001 eq. 5).
+#: The papers' flat-spin rate about +z [rpm] (000, text after eq. 23; 001 Fig. 3 caption).
 PAPER_SPIN_RPM = 5.0
 #: Standard gravity [m/s^2], for the propellant mass m = F t / (Isp g0).
 G0 = 9.80665

@@ -123,7 +123,7 @@ def simulate(
 def _simulate(craft, omega0, torque, t_end, options) -> Trajectory:
     omega0 = jnp.asarray(omega0)
     torque = jnp.asarray(torque)
-    # Shapes are static: check them at trace time (STYLE 5, first tier).
+    # Shapes are static: check them at trace time (a ValueError before any solve).
     if omega0.shape != (3,):
         raise ValueError(
             f"omega0 needs 3 components (w1, w2, w3) [rad/s], got shape {omega0.shape}"

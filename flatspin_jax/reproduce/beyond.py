@@ -1,5 +1,5 @@
-"""Pictures beyond the papers (issue 5, item 3): the recovery on the angular-momentum
-sphere (000 Fig. 1 style, with the trajectory), the spin axis and H in inertial space
+"""Pictures beyond the papers: the recovery on the angular-momentum sphere (000 Fig. 1
+style, with the trajectory), the spin axis and H in inertial space
 (000 Fig. 9, computed from the attitude quaternion), and a frame sequence (GIF) of the
 recovery on the sphere. Example: 001 Table 1's T = (10, -10, 0) N m on the paper craft.
 """
@@ -10,21 +10,25 @@ import os
 
 import numpy as np
 
+from ..analytic.published import TEXT_001
+from ..physics.torque import constant_torque
+from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM
 from .common import Item, Number, timed
 
 __all__ = ["ITEMS"]
 
-_TORQUE = (10.0, -10.0, 0.0)
-_LABEL = "T = (10, -10, 0) N m, paper craft, 5 rpm flat spin"
+_GREEN = tuple(float(v) for v in TEXT_001["green_T"])  # 001 sec. 4, Table 1, Fig. 7b
+_LABEL = (f"T = ({_GREEN[0]:g}, {_GREEN[1]:g}, 0) N m, paper craft, {PAPER_SPIN_RPM:g} rpm "
+          "flat spin")
 
 
 def _run(t_end, n):
     import flatspin_jax as fs
     from flatspin_jax.recovery.attitude import simulate_attitude
 
-    craft = fs.Spacecraft(200.0, 300.0, 400.0)
-    w0 = fs.flat_spin(spin_rpm=5.0)
-    T = np.asarray(_TORQUE)
+    craft = fs.Spacecraft.paper()
+    w0 = fs.flat_spin(spin_rpm=PAPER_SPIN_RPM)
+    T = constant_torque(_GREEN)
     m = fs.recovery_metrics(craft, w0, T)
     att = simulate_attitude(craft, w0, T, t_end=t_end, n=n)
     return craft, m, att
@@ -42,14 +46,13 @@ def build_sphere(out_dir, *, quick=False, progress=False):
     path = os.path.join(out_dir, "beyond_momentum_sphere.png")
     t_sep = float(m.t_sep)
     plt.close(plots.plot_momentum_sphere(
-        (200.0, 300.0, 400.0), np.asarray(att.omegas), times=np.asarray(att.ts), t_sep=t_sep,
+        PAPER_INERTIA, np.asarray(att.omegas), times=np.asarray(att.ts), t_sep=t_sep,
         path=path, title=f"Recovery on the angular-momentum sphere\n({_LABEL})"))
     # Where the trajectory meets the separatrix: dE_sep = 0 at t_sep (events.py), checked
-    # on the sampled attitude run.
-    w = np.asarray(att.omegas)
-    h = w * np.array([200.0, 300.0, 400.0])
-    e = (h**2 / (2 * np.array([200.0, 300.0, 400.0]))).sum(1) / (h**2).sum(1)
-    i = int(np.argmax(e > 1 / 600.0))
+    # on the rates the attitude run samples.
+    import flatspin_jax as fs
+
+    i = int(np.argmax(np.asarray(fs.delta_E_sep(craft, np.asarray(att.omegas))) < 0))
     return Item("beyond-sphere", "Recovery on the angular-momentum sphere", [path], [
         Number("t_sep", "separatrix crossing t_sep (events.py)", t_sep, "s"),
         Number("t_sep_samples", "first sample past the separatrix (attitude run)",
@@ -101,7 +104,7 @@ def build_frames(out_dir, *, quick=False, progress=False):
     with writer.saving(fig, path, dpi=70):
         for k in np.linspace(2, len(ts), n_frames).astype(int):
             ax.cla()
-            plots.plot_momentum_sphere((200.0, 300.0, 400.0), w, times=ts,
+            plots.plot_momentum_sphere(PAPER_INERTIA, w, times=ts,
                                        t_sep=float(m.t_sep), upto=k, ax=ax, n_levels=7,
                                        title=f"t = {ts[k - 1]:.0f} s")
             writer.grab_frame()

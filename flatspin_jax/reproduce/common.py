@@ -1,5 +1,5 @@
 """What every reproduction item returns: its figures and its numbers, published beside
-computed (issue 5). The report (report.py) collects the items of both papers.
+computed. The report (report.py) collects the items of both papers.
 
 A published number is *explained* when it agrees to its printed precision (half a unit of
 its last printed digit, or a stated tolerance) or when an ERRATA.md entry (its tag, e.g.
@@ -13,7 +13,15 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 
-__all__ = ["Number", "Item", "printed_tolerance", "timed"]
+import equinox as eqx
+import jax.numpy as jnp
+
+from ..physics.body import delta_E_max
+from ..physics.dynamics import euler_rates
+from ..recovery.events import find_event
+
+__all__ = ["Number", "Item", "printed_tolerance", "timed", "builder", "save_figure",
+           "next_event", "event_times"]
 
 
 def printed_tolerance(text: str) -> float:
@@ -109,3 +117,68 @@ def timed(fn):
     wrapper.__doc__ = fn.__doc__
     wrapper.__wrapped__ = fn
     return wrapper
+
+
+def builder(fn):
+    """Decorator for the item builders ``build(out_dir, *, quick=False, progress=False)``:
+    makes ``out_dir`` and fills ``Item.seconds`` (:func:`timed`)."""
+    t = timed(fn)
+
+    def wrapper(out_dir, *, quick=False, progress=False):
+        os.makedirs(out_dir, exist_ok=True)
+        return t(out_dir, quick=quick, progress=progress)
+
+    wrapper.__name__ = fn.__name__
+    wrapper.__doc__ = fn.__doc__
+    wrapper.__wrapped__ = fn
+    return wrapper
+
+
+def save_figure(fig, out_dir, name, dpi=120) -> str:
+    """Write ``fig`` as ``out_dir/name`` (PNG) and close it; returns the path."""
+    import matplotlib.pyplot as plt
+
+    os.makedirs(out_dir, exist_ok=True)
+    path = os.path.join(os.fspath(out_dir), name)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+# -- events along one run, by the library's event locator ------------------------------------
+
+
+@eqx.filter_jit
+def _find(craft, traj, kind, p, direction, after_index):
+    conds = {
+        "w1": lambda y: y[0],
+        # an extremum of w1: w1' of the Euler equations (000 eq. 4a, 001 eq. 4a)
+        "w1_rate": lambda y: euler_rates(traj.inertia, traj.torque, y)[0],
+        # u = u_l on the (w2, w3) ellipse of 000 eq. (13), p = (sin u_l / a, cos u_l / b):
+        # p0 w2 - p1 w3 = sin(u_l - u) turns from - to + as u falls through u_l
+        "u_level": lambda y: p[0] * y[1] - p[1] * y[2],
+        # dE_max(t) = p0 (001 eq. 20a)
+        "dE_max_level": lambda y: delta_E_max(craft, y) - p[0],
+    }
+    return find_event(traj, conds[kind], direction, after_index=after_index)
+
+
+def next_event(craft, traj, kind, direction, *, p=(0.0, 0.0), after=None):
+    """The first event ``kind`` ('w1': w1 = 0, 'w1_rate': an extremum of w1, 'u_level':
+    u = u_l with ``p`` = (sin u_l / a, cos u_l / b), 'dE_max_level': dE_max = ``p[0]`` [N m])
+    with sign change ``direction`` ('up', 'down', 'either') along the solved ``traj``, found
+    by :func:`flatspin_jax.recovery.events.find_event` (an
+    :class:`~flatspin_jax.recovery.events.EventTime`, NaN time if none); ``after``: an
+    earlier EventTime, to search from the step after its step on."""
+    after_index = jnp.asarray(0 if after is None else after.index + 1)
+    return _find(craft, traj, kind, jnp.asarray(p, dtype=float), direction, after_index)
+
+
+def event_times(craft, traj, kind, direction, *, n=1, p=(0.0, 0.0)) -> list:
+    """The first ``n`` times [s] of an event of :func:`next_event`, each searched from the
+    step after the previous one's (NaN where not found)."""
+    out, ev = [], None
+    for _ in range(n):
+        ev = next_event(craft, traj, kind, direction, p=p, after=ev)
+        out.append(float(ev.t))
+    return out

@@ -1,16 +1,20 @@
 """Paper 000 (Janssens & van der Ha 2014, torque on the minor axis x): one builder per table
-and figure (issue 5).
+and figure.
 
 Every builder ``build_xxx(out_dir, *, quick=False, progress=False) -> Item`` recomputes what
 the caption and the surrounding text describe with the public API (``fs.simulate``,
 ``analytic.minor_axis``, ``states``), draws it (matplotlib, Agg) into
-``out_dir`` and lists every number the paper prints for the item, published beside
-computed (:class:`~flatspin_jax.reproduce.common.Number`). ``quick=True`` uses coarse grids
+``out_dir`` and lists every number the paper prints for the item, published
+(:mod:`flatspin_jax.analytic.published`) beside computed
+(:class:`~flatspin_jax.reproduce.common.Number`). ``quick=True`` uses coarse grids
 and fewer bisection steps (the whole paper in well under a minute, compile included).
+Events along a run (separatrix crossing, w3 = 0, extrema of w1, u = u*) come from
+:func:`flatspin_jax.recovery.events.find_event` on the solver's trajectory, and the motion
+class from :mod:`flatspin_jax.recovery.classify`.
 
 The library never changes JAX's precision: callers enable float64 first
-(``jax.config.update("jax_enable_x64", True)``), as the ``experiments/repro_000_*.py``
-scripts and the tests do.
+(``jax.config.update("jax_enable_x64", True)``), as the ``flatspin`` command and the tests
+do.
 
 Conventions of the figures: u is the eccentric anomaly of the (w2, w3) ellipse of 000
 eq. (13), u = atan2(w3/b, w2/a), unwrapped along the trajectory (so it is the turning angle
@@ -25,8 +29,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
-import time
 
 import equinox as eqx
 import jax
@@ -36,10 +38,23 @@ import numpy as np
 import flatspin_jax as fs
 
 from ..analytic import minor_axis as ma
+from ..analytic.published import (
+    EQ24_000,
+    TABLE1_000,
+    TABLE1_000_COLUMNS,
+    TABLE1_000_H0,
+    TABLE1_000_LEVELS,
+    TEXT_000,
+    TEXT_001,
+)
 from ..app import plots
+from ..app.studies import phase_state
 from ..physics.states import NUTATION_CASES
-from ..physics.units import rpm_to_rad_s
-from .common import Item, Number, timed
+from ..physics.torque import constant_torque
+from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rpm_to_rad_s
+from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, NO_RECOVERY, motion_name
+from ..recovery.events import metrics_from_trajectory, recovery_metrics
+from .common import Item, Number, builder, event_times, save_figure
 
 __all__ = ["ITEMS"] + [
     "build_table1", "build_fig3", "build_fig4", "build_fig5", "build_fig6", "build_fig8",
@@ -48,38 +63,28 @@ __all__ = ["ITEMS"] + [
 ]
 
 DEG = math.pi / 180.0
-SPIN_RPM = 5.0
-#: Torque [N m] of the recovery runs (Figs. 6, 10-12, 14, 15): T1* = 16.22022 rounded up.
-T1_RUN = 16.2203
+#: Torque [N m] of the recovery runs (Figs. 6, 10-12, 14, 15): T1* = 16.22022 rounded up,
+#: the value 001 sec. 4 quotes for the same run.
+T1_RUN = float(TEXT_001["T_star"])
 #: Torque [N m] of the no-recovery run of Fig. 13 ("marginally too weak, T1 = 16.22").
-T1_WEAK = 16.22
+T1_WEAK = float(TEXT_000["T1_weak"])
 #: Torque [N m] of Figs. 8a-b: the text's "14.13" for cases 1C/1D (0.07 % above T1*).
-T1_FIG8 = 14.13
+T1_FIG8 = float(TEXT_000["T1_1C_text"])
 
 W_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c")  # w1, w2, w3 as in plots.plot_recovery
 W_NAMES = (r"ω₁ (minor axis x)", r"ω₂ (y)", r"ω₃ (major axis z)")
 C_USTAR = "#2ca02c"  # the paper's green line u = u* (w1 touches 0)
 C_USEP = "#1f77b4"  # the paper's blue line u = u_sep (separatrix crossing)
 C_CRIT = "#d62728"  # the critical torque T1* (red, as T* in plots.plot_zone_map)
+_RPM = f"{PAPER_SPIN_RPM:g} rpm"  # the papers' flat spin, for titles
 
-# 000 Table 1 as printed: case -> (w10, w20, w30, u0, Omega_c^2(t1*), T1*, u(w1 = 0)).
-TABLE1 = {
-    "flat": ("0", "0", "0.5236", "90", "0.05832", "16.22", "23.22"),
-    "1A": ("0", "0.2388", "0.4920", "73.45", "0.06253", "18.98", "30.95"),
-    "1B": ("0", "-0.2388", "0.4920", "106.55", "0.05032", "11.47", "16.12"),
-    "1C": ("0.2070", "0", "0.5133", "90", "0.05385", "14.12", "20.53"),
-    "1D": ("-0.2070", "0", "0.5133", "90", "0.05385", "14.12", "20.53"),
-    "2A": ("0", "0.6046", "0.2618", "35.26", "0.05120", "15.83", "35.26"),
-    "2B": ("0", "-0.6046", "0.2618", "144.74", "0.03458", "2.245", "3.843"),
-    "2C": ("0.5236", "0", "0.4534", "90", "0.03516", "3.701", "6.367"),
-    "2D": ("-0.5236", "0", "0.4534", "90", "0.03516", "3.701", "6.367"),
+#: Label and unit of each column of 000 Table 1 (analytic.published.TABLE1_000_COLUMNS).
+_TABLE1_LABELS = {
+    "w10": (r"ω₁₀", "rad/s"), "w20": (r"ω₂₀", "rad/s"), "w30": (r"ω₃₀", "rad/s"),
+    "u0": (r"u₀", "deg"), "Oc2": (r"Ωc²(t₁*)", "rad^2/s^2"), "T1*": (r"T₁*", "N m"),
+    "u*": (r"u(ω₁=0)", "deg"),
 }
-TABLE1_COLUMNS = (
-    ("w10", r"ω₁₀", "rad/s"), ("w20", r"ω₂₀", "rad/s"),
-    ("w30", r"ω₃₀", "rad/s"), ("u0", r"u₀", "deg"),
-    ("Oc2", r"Ωc²(t₁*)", "rad^2/s^2"), ("T1*", r"T₁*", "N m"),
-    ("u*", r"u(ω₁=0)", "deg"),
-)
+TABLE1_COLUMNS = tuple((c, *_TABLE1_LABELS[c]) for c in TABLE1_000_COLUMNS)
 #: Table 1 entries beyond the printed precision and the ERRATA.md entry explaining each.
 TABLE1_ERRATA = {
     ("1C", "w10"): "E-000-T1-w10", ("1D", "w10"): "E-000-T1-w10",
@@ -90,19 +95,17 @@ TABLE1_ERRATA = {
     ("2C", "T1*"): "E-000-T1-CD", ("2D", "T1*"): "E-000-T1-CD",
     ("2C", "u*"): "E-000-T1-CD", ("2D", "u*"): "E-000-T1-CD",
 }
-#: Left column of Table 1: nu_MAX [deg] -> (E0, dE) as printed [N m].
-TABLE1_LEVELS = {20.0: ("56.969", "52.693"), 60.0: ("68.539", "41.123")}
 
 
 # -- shared helpers ------------------------------------------------------------------------
 
 
 def _craft():
-    return fs.Spacecraft(200.0, 300.0, 400.0)
+    return fs.Spacecraft.paper()
 
 
 def _omega0_rate():
-    return rpm_to_rad_s(SPIN_RPM)
+    return rpm_to_rad_s(PAPER_SPIN_RPM)
 
 
 def _H0(craft):
@@ -112,8 +115,8 @@ def _H0(craft):
 def _state(craft, case):
     """Initial state of a Table 1 row: 'flat' or '1A' ... '2D'."""
     if case == "flat":
-        return fs.flat_spin(spin_rpm=SPIN_RPM)
-    nu = {"1": 20.0, "2": 60.0}[case[0]]
+        return fs.flat_spin(spin_rpm=PAPER_SPIN_RPM)
+    nu = list(TABLE1_000_LEVELS)[int(case[0]) - 1]  # nu_MAX of rows 1x, 2x [deg]
     return fs.nutation_case(craft, _H0(craft), nu, case[1])
 
 
@@ -121,18 +124,9 @@ def _f(x):
     return float(np.asarray(x))
 
 
-def _dE_sep_np(craft, ys):
-    """dE_sep = H^2/2B - E [N m] of fs.delta_E_sep, in numpy: rows of varying length would
-    make jax compile one kernel per shape."""
-    A, B, C = (_f(v) for v in (craft.A, craft.B, craft.C))
-    ys = np.asarray(ys)
-    return (A * C / (2 * B)) * (((C - B) / A) * ys[..., 2] ** 2 - ((B - A) / C) * ys[..., 0] ** 2)
-
-
-def _recovers(craft, traj):
-    """True if dE_sep < 0 at some saved step (the separatrix was crossed by t_end)."""
-    k = int(traj.n_steps)
-    return bool(np.any(_dE_sep_np(craft, np.asarray(traj.ys)[: k + 1]) < 0))
+def _published(key):
+    """A number of 000's text (analytic.published.TEXT_000) as a float."""
+    return float(TEXT_000[key])
 
 
 @eqx.filter_jit
@@ -145,6 +139,9 @@ def _eval1(traj, t):
     return traj.evaluate(t)
 
 
+_metrics = eqx.filter_jit(metrics_from_trajectory)
+
+
 def _n_samples(quick):
     return 3001 if quick else 12001
 
@@ -153,19 +150,23 @@ def _n_samples(quick):
 def _run_cached(case, T1, t_end, n):
     craft = _craft()
     w0 = _state(craft, case) if isinstance(case, str) else jnp.asarray(case, float)
-    traj = fs.simulate(craft, w0, jnp.array([T1, 0.0, 0.0]), t_end=float(t_end))
+    traj = fs.simulate(craft, w0, constant_torque((T1, 0.0)), t_end=float(t_end))
+    m = _metrics(craft, traj)
     ts = np.linspace(0.0, float(t_end), n)
     ys = np.asarray(_dense(traj, jnp.asarray(ts)))
     run = {"ts": ts, "ys": ys, "ok": bool(traj.ok), "n_steps": int(traj.n_steps),
-           "recovered": _recovers(craft, traj), "w0": np.asarray(w0), "T1": float(T1),
-           "traj": traj}
+           "recovered": bool(m.recovered), "motion": motion_name(m),
+           "t_sep": float(m.t_sep), "t_w3_zero": float(m.t_w3_zero),
+           "t_first_min_w1": float(m.t_first_min_w1),
+           "w0": np.asarray(w0), "T1": float(T1), "traj": traj}
     run["u"] = _u_of(craft, np.asarray(w0), ys)
     return run
 
 
 def _run(case, T1, t_end, quick):
     """Simulate T = (T1, 0, 0) [N m] from a Table 1 state (or a tuple of rates) to t_end
-    [s]; dense samples on a uniform grid, u(t) unwrapped, recovered flag."""
+    [s]; dense samples on a uniform grid, u(t) unwrapped, the recovery events and the
+    motion class (recovery.events, recovery.classify)."""
     key = case if isinstance(case, str) else tuple(float(v) for v in case)
     return _run_cached(key, float(T1), float(t_end), _n_samples(quick))
 
@@ -180,84 +181,16 @@ def _u_of(craft, w0, ys):
     return u + 2 * math.pi * round((u0 - u[0]) / (2 * math.pi))
 
 
-def _crossing(ts, g, direction="down", start=0):
-    """First time [s] after index ``start`` where samples ``g`` change sign (linear
-    interpolation between samples); NaN if none."""
-    g = np.asarray(g)[start:]
-    t = np.asarray(ts)[start:]
-    if direction == "down":
-        idx = np.where((g[:-1] > 0) & (g[1:] <= 0))[0]
-    else:
-        idx = np.where((g[:-1] < 0) & (g[1:] >= 0))[0]
-    if idx.size == 0:
-        return float("nan")
-    i = idx[0]
-    return float(t[i] + (t[i + 1] - t[i]) * g[i] / (g[i] - g[i + 1]))
-
-
-def _refine_time(traj, fn, t_lo, t_hi, iters=36):
-    """Bisection on the dense interpolant for a sign change of fn(omega) in [t_lo, t_hi]."""
-    def at(t):
-        return np.asarray(_eval1(traj, jnp.asarray(t, dtype=float)))
-
-    g_lo = float(fn(at(t_lo)))
-    for _ in range(iters):
-        tm = 0.5 * (t_lo + t_hi)
-        gm = float(fn(at(tm)))
-        if (gm > 0) == (g_lo > 0):
-            t_lo, g_lo = tm, gm
-        else:
-            t_hi = tm
-    return 0.5 * (t_lo + t_hi)
-
-
-def _event(run, fn, direction="down", start=0):
-    """Event time [s]: sign change of fn over the dense samples, refined on the interpolant."""
-    g = np.array([fn(y) for y in run["ys"]])
-    t0 = _crossing(run["ts"], g, direction, start)
-    if not math.isfinite(t0):
-        return t0
-    dt = run["ts"][1] - run["ts"][0]
-    return _refine_time(run["traj"], fn, max(0.0, t0 - dt), min(run["ts"][-1], t0 + dt))
-
-
 def _agg():
-    plt = plots._agg()
+    plt = plots.agg_pyplot()
     plt.rcParams.update({"axes.grid": True, "grid.alpha": 0.3, "font.size": 9.5,
                          "legend.fontsize": 8, "axes.titlesize": 10})
     return plt
 
 
-def _save(fig, out_dir, name):
-    os.makedirs(out_dir, exist_ok=True)
-    path = os.path.join(os.fspath(out_dir), name)
-    fig.savefig(path, dpi=120)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return path
-
-
 def _craft_line(craft):
     return (f"A, B, C = {_f(craft.A):g}, {_f(craft.B):g}, {_f(craft.C):g} kg m²; "
-            f"H₀ = C x {SPIN_RPM:g} rpm = {_H0(craft):.2f} N m s")
-
-
-def _progress(item_id):
-    """Print one line per item when the builder is called with progress=True."""
-    def deco(fn):
-        @functools.wraps(fn)
-        def wrapper(out_dir, *, quick=False, progress=False):
-            t0 = time.perf_counter()
-            item = fn(out_dir, quick=quick, progress=progress)
-            if progress:
-                bad = sum(n.status == "UNEXPLAINED" for n in item.numbers)
-                print(f"[000] {item_id:<12} {time.perf_counter() - t0:6.2f} s  "
-                      f"{len(item.numbers):3d} numbers"
-                      + (f", {bad} UNEXPLAINED" if bad else ""), flush=True)
-            return item
-        return wrapper
-    return deco
+            f"H₀ = C x {_RPM} = {_H0(craft):.2f} N m s")
 
 
 def _deg(x):
@@ -271,13 +204,13 @@ def _crit(craft, w0):
 
 def _bisect_threshold(craft, case, T1_star, iters, t_end=300.0):
     """Recovery threshold in T1 [N m] by simulation: bisection between no recovery and
-    recovery (dE_sep < 0 at some saved step by t_end), bracket +-2 % around T1*."""
+    recovery (the separatrix crossed by t_end, recovery_metrics), bracket +-2 % around T1*."""
     w0 = _state(craft, case)
     lo, hi = 0.98 * T1_star, 1.02 * T1_star
 
     def recovers(T1):
-        return _recovers(craft, fs.simulate(craft, w0, jnp.array([T1, 0.0, 0.0]),
-                                            t_end=t_end))
+        return bool(recovery_metrics(craft, w0, constant_torque((T1, 0.0)),
+                                     t_end=t_end).recovered)
 
     assert recovers(hi) and not recovers(lo)
     for _ in range(iters):
@@ -289,18 +222,10 @@ def _bisect_threshold(craft, case, T1_star, iters, t_end=300.0):
     return 0.5 * (lo + hi), 0.5 * (hi - lo)
 
 
-def _phase_state(craft, H0, nu, phase):
-    w = fs.nutated_state(craft, H0, nu, phase)
-    w1 = jnp.where(jnp.abs(jnp.sin(phase)) < 1e-12, 0.0, w[0])
-    w2 = jnp.where(jnp.abs(jnp.cos(phase)) < 1e-12, 0.0, w[1])
-    return jnp.stack([w1, w2, w[2]])
-
-
 # -- Table 1 ---------------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-table1")
+@builder
 def build_table1(out_dir, *, quick=False, progress=False) -> Item:
     """000 Table 1: initial states, u0, Omega_c^2(t1*), T1*, u* of the flat spin and the
     nutated cases A-D (eqs. 17, 25-27 with the sign of E-000-25), with the thresholds of
@@ -308,7 +233,7 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
     craft = _craft()
     numbers = []
     rows = {}
-    for case, printed in TABLE1.items():
+    for case, printed in TABLE1_000.items():
         w0 = np.asarray(_state(craft, case))
         T1s, us = _crit(craft, w0)
         comp = {"w10": w0[0], "w20": w0[1], "w30": w0[2],
@@ -320,9 +245,9 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
             numbers.append(Number(
                 f"{case}.{col}", f"{case} {label}", comp[col], unit, published=pub,
                 errata=TABLE1_ERRATA.get((case, col))))
-    numbers.insert(0, Number("H0", "H0 = C x 5 rpm (column head)", _H0(craft), "N m s",
-                             published="209.44"))
-    for nu, (E0_p, dE_p) in TABLE1_LEVELS.items():
+    numbers.insert(0, Number("H0", f"H0 = C x {_RPM} (column head)", _H0(craft), "N m s",
+                             published=TABLE1_000_H0))
+    for nu, (E0_p, dE_p) in TABLE1_000_LEVELS.items():
         w0 = _state(craft, f"{1 if nu == 20 else 2}A")
         numbers.append(Number(f"nu{nu:g}.E0", f"E0 at nu_MAX = {nu:g} deg (eq. 30a)",
                               _f(fs.energy(craft, w0)), "N m", published=E0_p))
@@ -331,13 +256,13 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
     # the text after the table
     numbers += [
         Number("text.1C_vs_flat", "text: 1C/1D T1* '14.13 versus 16.22'", rows["1C"]["T1*"],
-               "N m", published="14.13", errata="E-000-text-14.13"),
+               "N m", published=TEXT_000["T1_1C_text"], errata="E-000-text-14.13"),
         Number("text.flat_vs_1C", "text: flat-spin T1* '14.13 versus 16.22'",
-               rows["flat"]["T1*"], "N m", published="16.22"),
+               rows["flat"]["T1*"], "N m", published=TEXT_000["T1_flat_text"]),
         Number("text.2C", "text: 2C/2D T1* '3.7 versus 15.8'", rows["2C"]["T1*"], "N m",
-               published="3.7"),
+               published=TEXT_000["T1_2C_text"]),
         Number("text.2A", "text: '3.7 versus 15.8' (15.8 is case 2A, not the flat spin)",
-               rows["2A"]["T1*"], "N m", published="15.8"),
+               rows["2A"]["T1*"], "N m", published=TEXT_000["T1_2A_text"]),
     ]
     # simulation check of the threshold (bisection in T1, fs.simulate)
     iters = 10 if quick else 26
@@ -356,7 +281,7 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
     n_phase = 73 if quick else 361
     H0 = _H0(craft)
     crit = jax.jit(jax.vmap(lambda nu, p: ma.critical_torque(
-        craft, _phase_state(craft, H0, nu, p))))
+        craft, phase_state(craft, H0, nu, p))))
     phases = np.linspace(0.0, 360.0, n_phase)
     fig = plt.figure(figsize=(14.5, 6.4))
     gs = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.55])
@@ -368,11 +293,11 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
                 label=rf"T₁* eqs. (25)-(27), νₘₐₓ = {nu:g}°")
     ax.axhline(rows["flat"]["T1*"], color=C_CRIT, lw=1.0, ls=":",
                label=f"flat spin T₁* = {rows['flat']['T1*']:.2f} N m")
-    for case in TABLE1:
+    for case in TABLE1_000:
         if case == "flat":
             continue
         p = NUTATION_CASES[case[1]]
-        pub = float(TABLE1[case][5])
+        pub = float(TABLE1_000[case][5])
         ax.plot(p, pub, "o", mfc="none", mec=C_CRIT, ms=10, mew=1.4,
                 label="Table 1 as printed" if case == "1A" else None)
         ax.plot(p, rows[case]["T1*"], "k.", ms=5)
@@ -396,7 +321,7 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
     cells, colours = [], []
     by_key = {n.key: n for n in numbers}
     fill = {"ok": "#e8f5e9", "explained": "#fff3c4", "UNEXPLAINED": "#ffcdd2"}
-    for case, printed in TABLE1.items():
+    for case, printed in TABLE1_000.items():
         row, col_row = [case], ["white"]
         for (col, _, _), pub in zip(TABLE1_COLUMNS, printed, strict=True):
             n = by_key[f"{case}.{col}"]
@@ -425,7 +350,7 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
     fig.suptitle(f"000 Table 1 - critical torque on the minor axis; {_craft_line(craft)}; "
                  r"νₘₐₓ = 20° (rows 1), 60° (rows 2)", fontsize=10.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_table1.png")
+    path = save_figure(fig, out_dir, "000_table1.png")
     return Item("000-table1", "Table 1 - summary of inputs and results", [path], numbers,
                 caption="Initial rates of the flat spin and the nutated cases A-D (eqs. 29-32), "
                 "u0 (eq. 16b), Omega_c^2 at T1* (eq. 17), T1* and u* (eqs. 25-27, sign of "
@@ -437,8 +362,7 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
 # -- Fig. 3 ---------------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig3")
+@builder
 def build_fig3(out_dir, *, quick=False, progress=False) -> Item:
     """000 Fig. 3: a quantitative picture of Fig. 2b, torque-free nutation about the major
     axis z: in the (w2, w3) plane the rate runs on an arc of the first-integral ellipse
@@ -477,9 +401,9 @@ def build_fig3(out_dir, *, quick=False, progress=False) -> Item:
                          ls="-" if nu == 60 else "--",
                          label=f"{W_NAMES[j]}, {nu:g}°" if True else None)
         axes[2].plot(ts, np.degrees(u), color=col, lw=1.4, label=rf"νₘₐₓ = {nu:g}°")
-        # nutation period: successive maxima of u (w1 = 0 from + to -)
-        up = np.where((ys[:-1, 0] < 0) & (ys[1:, 0] >= 0))[0]
-        period = float(np.mean(np.diff(ts[up]))) if up.size > 1 else float("nan")
+        # nutation period: successive maxima of u, where w1 turns from - to + (u' = -k w1)
+        t_up = event_times(craft, run["traj"], "w1", "up", n=2)
+        period = t_up[1] - t_up[0]
         numbers += [
             Number(f"nu{nu:g}.u_min", f"nu_MAX = {nu:g} deg: u_min of the arc", math.degrees(
                 u_lo), "deg", note=f"= u0 of Table 1 case {case} (eq. 16b)"),
@@ -515,7 +439,7 @@ def build_fig3(out_dir, *, quick=False, progress=False) -> Item:
     fig.suptitle("000 Fig. 3 - large torque-free nutation about the major axis z (case A "
                  f"states, T = 0); {_craft_line(craft)}", fontsize=10.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig03.png")
+    path = save_figure(fig, out_dir, "000_fig03.png")
     return Item("000-fig3", "Fig. 3 - quantitative illustration of large nutation about z",
                 [path], numbers,
                 caption="Torque-free motion (fs.simulate with T = 0) from the case-A states of "
@@ -527,46 +451,45 @@ def build_fig3(out_dir, *, quick=False, progress=False) -> Item:
 # -- Fig. 4 ---------------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig4")
+@builder
 def build_fig4(out_dir, *, quick=False, progress=False) -> Item:
     """000 Fig. 4: w1^2(u) of eq. (18) from the pure flat spin for T1 = 13 (no recovery),
     T1* = 16.22 (touches zero at u* = 23.22 deg), 22.38 (horizontal tangent at 45 deg) and
     25 N m (no extrema), with the simulated (u, w1^2) on top."""
     craft = _craft()
-    w0 = fs.flat_spin(spin_rpm=SPIN_RPM)
+    w0 = fs.flat_spin(spin_rpm=PAPER_SPIN_RPM)
     T1s, us = _crit(craft, w0)
     T_suff = _f(ma.sufficient_torque(craft, w0))
     u = np.radians(np.linspace(90.0, -90.0, 721 if quick else 1801))
     plt = _agg()
     fig, ax = plt.subplots(figsize=(9.5, 6.0))
-    cases = [(13.0, "no_recovery", "--"), (T1s, "critical", "-"),
-             (T_suff, "fast_recovery", "-"), (25.0, "fast_recovery", "-.")]
+    T_no, T_25 = _published("T1_fig4_no_recovery"), _published("T1_fig4_no_extrema")
+    # (torque, line style, the class the text gives it; None: the critical torque itself)
+    no, fast = MOTION_NAMES[NO_RECOVERY], MOTION_NAMES[FAST_RECOVERY]
+    cases = [(T_no, "--", no), (T1s, "-", None), (T_suff, "-", fast), (T_25, "-.", fast)]
     numbers = []
-    for T1, cls, ls in cases:
+    for T1, ls, expected in cases:
         run = _run("flat", T1, 150.0, quick)
         w2 = np.asarray(ma.omega1_squared(craft, w0, T1, jnp.asarray(u)))
-        col = C_CRIT if cls == "critical" else plots.MOTION_COLORS[cls]
-        if cls == "critical":
+        col = C_CRIT if expected is None else plots.MOTION_COLORS[run["motion"]]
+        if expected is None:
             what = "critical torque T₁*: touches 0 at u*"
         else:
-            what = ("recovered" if run["recovered"] else "no recovery") + " (simulation)"
-            if cls == "fast_recovery" and T1 == T_suff:
-                what = "fast recovery; horizontal tangent at 45°, eq. (22)"
-            elif cls == "fast_recovery":
-                what = "fast recovery; no extrema"
+            assert run["motion"] == expected, (T1, run["motion"])
+            what = run["motion"].replace("_", " ") + " (simulation)"
+            if T1 == T_suff:
+                what += "; horizontal tangent at 45°, eq. (22)"
+            elif T1 == T_25:
+                what += "; no extrema"
         ax.plot(np.degrees(u), w2, ls, color=col, lw=1.8,
                 label=f"T₁ = {T1:.2f} N m: {what}")
         sel = (run["u"] >= u[-1]) & (run["u"] <= u[0])
         step = max(1, int(sel.sum() // 60))
         ax.plot(np.degrees(run["u"][sel])[::step], (run["ys"][sel, 0] ** 2)[::step], "o",
                 ms=3.2, mfc="none", mec=col, mew=0.8)
-        if cls == "no_recovery":
-            assert not run["recovered"]
-            numbers.append(Number("T13.u_min", "T1 = 13 N m: u_min (w1 = 0, simulated)",
+        if T1 == T_no:
+            numbers.append(Number("T13.u_min", f"T1 = {T1:g} N m: u_min (w1 = 0, simulated)",
                                   math.degrees(float(np.min(run["u"]))), "deg"))
-        elif cls == "fast_recovery":
-            assert run["recovered"]
     ax.plot([], [], "o", ms=3.2, mfc="none", mec="k", label="simulated (fs.simulate) "
             r"ω₁² at u(t)")
     ax.axhline(0.0, color="k", lw=0.8)
@@ -580,33 +503,37 @@ def build_fig4(out_dir, *, quick=False, progress=False) -> Item:
     ax.set_xticks(np.arange(90, -91, -15))
     ax.set_xlabel(r"eccentric anomaly u [deg]  (u decreases as the body spins up, u̇ = −kω₁)")
     ax.set_ylabel(r"ω₁²(u) [rad²/s²]  (eq. 18)")
-    ax.set_title("000 Fig. 4 - recovery options from a pure flat spin at 5 rpm about +z\n"
+    ax.set_title(f"000 Fig. 4 - recovery options from a pure flat spin at {_RPM} about +z\n"
                  f"{_craft_line(craft)}; u₀ = 90°", fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig04.png")
+    path = save_figure(fig, out_dir, "000_fig04.png")
     E0 = _f(fs.energy(craft, w0))
     numbers = [
-        Number("T_no", "dashed curve: no recovery torque", 13.0, "N m", published="13",
+        Number("T_no", "dashed curve: no recovery torque", T_no, "N m",
+               published=TEXT_000["T1_fig4_no_recovery"],
                note="the paper's choice; simulation confirms no recovery"),
         Number("T1_star", "red curve: critical torque T1* (eqs. 26-27)", T1s, "N m",
-               published="16.22"),
+               published=TEXT_000["T1_star"]),
         Number("u_star", "u* where w1 touches 0 (eq. 27)", math.degrees(us), "deg",
-               published="23.22"),
+               published=TEXT_000["u_star"]),
         Number("T_max", "blue curve: largest critical torque (eq. 22)", T_suff, "N m",
-               published="22.38"),
-        Number("T_25", "purple curve: torque without extrema", 25.0, "N m", published="25"),
-        Number("H0", "eq. (24) H0", _H0(craft), "N m s", published="209.44"),
-        Number("E0", "eq. (24) E0", E0, "N m", published="54.831"),
-        Number("dE", "eq. (24) dE", _f(ma.delta_E(craft, w0)), "N m", published="54.831"),
+               published=TEXT_000["T1_max"]),
+        Number("T_25", "purple curve: torque without extrema", T_25, "N m",
+               published=TEXT_000["T1_fig4_no_extrema"]),
+        Number("H0", "eq. (24) H0", _H0(craft), "N m s", published=EQ24_000["H0"]),
+        Number("E0", "eq. (24) E0", E0, "N m", published=EQ24_000["E0"]),
+        Number("dE", "eq. (24) dE", _f(ma.delta_E(craft, w0)), "N m",
+               published=EQ24_000["dE"]),
         Number("Oc2", "eq. (24) Omega_c^2 at T1*", _f(ma.Omega_c2(craft, w0, T1s)),
-               "rad^2/s^2", published="0.058324"),
-        Number("u0", "u0 (eq. 16b)", _deg(ma.u0(craft, w0)), "deg", published="90"),
+               "rad^2/s^2", published=EQ24_000["Oc2"]),
+        Number("u0", "u0 (eq. 16b)", _deg(ma.u0(craft, w0)), "deg",
+               published=TABLE1_000["flat"][3]),
     ] + numbers
     return Item("000-fig4", "Fig. 4 - recovery options from pure flat spin at 5 rpm", [path],
                 numbers,
                 caption="w1^2(u) of eq. (18) for T1 = 13, T1* = 16.22, 22.38 and 25 N m from "
-                "the 5 rpm flat spin, with simulated samples (fs.simulate) on top; below "
+                f"the {_RPM} flat spin, with simulated samples (fs.simulate) on top; below "
                 "zero is unreachable. Colours: motion class (plots.MOTION_COLORS), red the "
                 "critical torque.")
 
@@ -614,14 +541,13 @@ def build_fig4(out_dir, *, quick=False, progress=False) -> Item:
 # -- Fig. 5 ---------------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig5")
+@builder
 def build_fig5(out_dir, *, quick=False, progress=False) -> Item:
     """000 Fig. 5: the torque T1 = A (dE/I_ref) sin 2u (eqs. 20, 26) for which w1^2 has an
     extremum at u; its branch u > 45 deg holds the first maximum of Fig. 4, u < 45 deg the
     first minimum; the zero-rate torque of eq. (25) touches it at (u*, T1*)."""
     craft = _craft()
-    w0 = fs.flat_spin(spin_rpm=SPIN_RPM)
+    w0 = fs.flat_spin(spin_rpm=PAPER_SPIN_RPM)
     T1s, us = _crit(craft, w0)
     u = np.radians(np.linspace(90.0, 0.0, 361 if quick else 1801))
     ext = np.asarray(ma.tangent_torque(craft, w0, jnp.asarray(u)))
@@ -651,18 +577,19 @@ def build_fig5(out_dir, *, quick=False, progress=False) -> Item:
                   "the right)")
     ax.set_ylabel(r"torque T₁ = A t₁ [N m]")
     ax.set_title("000 Fig. 5 - critical extreme values of the torque T₁ as a function of u\n"
-                 f"pure flat spin 5 rpm; {_craft_line(craft)}", fontsize=10)
+                 f"pure flat spin {_RPM}; {_craft_line(craft)}", fontsize=10)
     ax.legend(loc="lower center", fontsize=8)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig05.png")
+    path = save_figure(fig, out_dir, "000_fig05.png")
     numbers = [
         Number("T1_star", "critical torque indicated (eq. 26 at u*)", T1s, "N m",
-               published="16.22"),
-        Number("u_star", "u* (eq. 27)", math.degrees(us), "deg", published="23.22"),
+               published=TEXT_000["T1_star"]),
+        Number("u_star", "u* (eq. 27)", math.degrees(us), "deg",
+               published=TEXT_000["u_star"]),
         Number("T_max", "maximum possible critical torque (eq. 22)", T_suff, "N m",
-               published="22.38"),
+               published=TEXT_000["T1_max"]),
         Number("u_T_max", "u of the maximum possible critical torque",
-               float(d[np.argmax(ext)]), "deg", published="45"),
+               float(d[np.argmax(ext)]), "deg", published=TEXT_000["u_T1_max"]),
         Number("u_max_w1sq", "u of the first maximum of w1^2 at T1*",
                math.degrees(u_max_branch), "deg"),
         Number("max_eq25", "max over u of eq. (25) (= T1*)", float(np.max(zr)), "N m",
@@ -678,14 +605,13 @@ def build_fig5(out_dir, *, quick=False, progress=False) -> Item:
 # -- Fig. 6 ---------------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig6")
+@builder
 def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
     """000 Fig. 6: the projected rate in the y,z-plane on the dE ellipse as u decreases from
     90 deg, the green line u = u* (w1 = 0), the hyperbola w2 w3 = t1/k1 of the stationary
     points (eq. 4a) through it, the blue line u = u_sep (eq. 28b)."""
     craft = _craft()
-    w0 = fs.flat_spin(spin_rpm=SPIN_RPM)
+    w0 = fs.flat_spin(spin_rpm=PAPER_SPIN_RPM)
     T1s, us = _crit(craft, w0)
     T1 = T1_RUN
     run = _run("flat", T1, 140.0, quick)
@@ -693,10 +619,10 @@ def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
     t1 = T1 / _f(craft.A)
     k1 = _f(craft.k1)
     u_sep = _f(ma.u_sep(craft, _omega0_rate(), T1s))
-    # separatrix crossing on the simulated run: u at dE_sep = 0
-    dEs = _dE_sep_np(craft, run["ys"])
-    t_sep = _crossing(run["ts"], dEs, "down")
-    u_sep_sim = float(np.interp(t_sep, run["ts"], run["u"]))
+    # separatrix crossing on the simulated run (recovery.events): u of the state there,
+    # on the first quarter of the ellipse (0 < u < 90 deg), so atan2 needs no unwrapping
+    y_sep = np.asarray(_eval1(run["traj"], jnp.asarray(run["t_sep"])))
+    u_sep_sim = math.atan2(y_sep[2] / b, y_sep[1] / a)
     # intersections of the hyperbola with the ellipse: (ab/2) sin 2u = t1/k1 <=> eq. (20)
     s2 = 2 * t1 / (k1 * a * b)
     u_h = [0.5 * math.asin(s2), math.pi / 2 - 0.5 * math.asin(s2)]
@@ -706,7 +632,7 @@ def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
     ax.plot(a * np.cos(s), b * np.sin(s), color="0.55", lw=1.0, ls=":",
             label=f"ellipse of eq. (11): a = {a:.4f}, b = {b:.4f} rad/s")
     seg = run["u"] >= u_sep_sim - 0.35
-    ax.plot(run["ys"][seg, 1], run["ys"][seg, 2], color=plots.MOTION_COLORS["fast_recovery"],
+    ax.plot(run["ys"][seg, 1], run["ys"][seg, 2], color=plots.MOTION_COLORS[run["motion"]],
             lw=2.0, label=f"simulated (ω₂, ω₃), T₁ = {T1} N m, from u = 90°")
     x = np.linspace(0.02, 1.2, 600)
     ax.plot(x, (t1 / k1) / x, color="#e377c2", lw=1.3,
@@ -724,7 +650,7 @@ def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
     ax.plot(0, b, "k^", ms=8, zorder=6, label=r"start: u = 90° (ω₃ = Ω₀)")
     ax.annotate("", xy=(a * math.cos(1.2), b * math.sin(1.2)),
                 xytext=(a * math.cos(1.3), b * math.sin(1.3)),
-                arrowprops=dict(arrowstyle="->", color=plots.MOTION_COLORS["fast_recovery"],
+                arrowprops=dict(arrowstyle="->", color=plots.MOTION_COLORS[run["motion"]],
                                 lw=1.6))
     ax.axhline(0, color="0.5", lw=0.6)
     ax.axvline(0, color="0.5", lw=0.6)
@@ -734,21 +660,21 @@ def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
     ax.set_xlabel(r"ω₂ [rad/s]")
     ax.set_ylabel(r"ω₃ [rad/s]")
     ax.set_title("000 Fig. 6 - projected ω vector in the y,z-plane as a function of u\n"
-                 f"pure flat spin 5 rpm, T₁ = {T1} N m; the motion continues clockwise on "
+                 f"pure flat spin {_RPM}, T₁ = {T1} N m; the motion continues clockwise on "
                  "the ellipse", fontsize=10)
     ax.legend(loc="lower left", fontsize=7.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig06.png")
+    path = save_figure(fig, out_dir, "000_fig06.png")
     numbers = [
         Number("u_star", "u of the green line (w1 = 0)", math.degrees(us), "deg",
-               published="23.2"),
+               published=TEXT_000["u_star_fig6"]),
         Number("u_hyp", "hyperbola intersection nearest u* (T1 of the run)",
-               math.degrees(u_h[0]), "deg", published="23.2",
+               math.degrees(u_h[0]), "deg", published=TEXT_000["u_star_fig6"],
                note="the point u* lies on the hyperbola (text)"),
         Number("u_sep", "u_sep (eq. 28b at T1*)", math.degrees(u_sep), "deg",
-               published="10.93"),
+               published=TEXT_000["u_sep"]),
         Number("u_sep_sim", f"u at the simulated separatrix crossing (T1 = {T1})",
-               math.degrees(u_sep_sim), "deg", published="10.93"),
+               math.degrees(u_sep_sim), "deg", published=TEXT_000["u_sep"]),
         Number("u_hyp_max", "other hyperbola intersection (max of w1^2)",
                math.degrees(u_h[1]), "deg"),
     ]
@@ -763,8 +689,7 @@ def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
 # -- Figs. 8a-b -------------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig8")
+@builder
 def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
     """000 Figs. 8a-b: w1(u) for the nutated cases 1C (w10 > 0: u decreases at once) and 1D
     (w10 < 0: u first rises to u_max = 96.1 deg, where w1 crosses zero with a nonzero
@@ -787,8 +712,8 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
         ax.plot(np.degrees(uu), -r, color="0.6", lw=3.5, alpha=0.6)
         sel = run["u"] >= uu[-1]
         ax.plot(np.degrees(run["u"][sel]), run["ys"][sel, 0],
-                color=plots.MOTION_COLORS["fast_recovery"], lw=1.3,
-                label=f"simulated, T₁ = {T1} N m (recovers)")
+                color=plots.MOTION_COLORS[run["motion"]], lw=1.3,
+                label=f"simulated, T₁ = {T1} N m ({run['motion'].replace('_', ' ')})")
         ax.plot(90, float(w0[0]), "k^", ms=8, zorder=5,
                 label=rf"start u₀ = 90°, ω₁₀ = {float(w0[0]):+.4f} rad/s")
         ax.axhline(0, color="k", lw=0.7)
@@ -796,11 +721,12 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
                 label=f"u* = {math.degrees(us):.2f}° (T₁* = {T1s:.4f} N m)")
         assert run["recovered"]
         numbers += [
-            Number(f"{case}.T1_star", f"{case}: T1*", T1s, "N m", published="14.12"),
+            Number(f"{case}.T1_star", f"{case}: T1*", T1s, "N m",
+                   published=TABLE1_000[case][5]),
             Number(f"{case}.u_star", f"{case}: u(w1 = 0)", math.degrees(us), "deg",
-                   published="20.53", errata="E-000-T1-CD"),
+                   published=TABLE1_000[case][6], errata="E-000-T1-CD"),
             Number(f"{case}.u0", f"{case}: starting point u0", _deg(ma.u0(craft, w0)), "deg",
-                   published="90"),
+                   published=TABLE1_000[case][3]),
         ]
         if case == "1D":
             # u_max: the root of w1^2(u) = 0 above u0, at T1* (as ERRATA E-000-uD)
@@ -810,15 +736,21 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
                 return float(ma.omega1_squared(craft, w0, T, x))
 
             u_max = brentq(f, math.pi / 2 + 1e-9, math.pi / 2 + 1.0, xtol=1e-14)
-            u_max_sim = float(np.max(run["u"]))
+            # on the run: u where w1 first turns from - to + (recovery.events); it lies
+            # in (90, 180) deg, where atan2 needs no unwrapping
+            a, b = (float(v) for v in ma.ellipse_axes(craft, ma.delta_E(craft, w0)))
+            (t_turn,) = event_times(craft, run["traj"], "w1", "up")
+            y_turn = np.asarray(_eval1(run["traj"], jnp.asarray(t_turn)))
+            u_max_sim = math.atan2(y_turn[2] / b, y_turn[1] / a)
             slope = (f(u_max + 1e-6) - f(u_max - 1e-6)) / 2e-6
             ax.plot(math.degrees(u_max_sim), 0, "s", color="#9467bd", mec="k", ms=7,
                     zorder=5, label=f"uₘₐₓ = {math.degrees(u_max_sim):.2f}°: "
                     r"ω₁ crosses 0, u turns back")
             numbers += [
                 Number("1D.u_max", "1D: u_max where w1 crosses zero (eq. 18 at T1*)",
-                       math.degrees(u_max), "deg", published="96.11", errata="E-000-uD"),
-                Number("1D.u_max_sim", f"1D: max of simulated u (T1 = {T1})",
+                       math.degrees(u_max), "deg", published=TEXT_000["u_max_1D"],
+                       errata="E-000-uD"),
+                Number("1D.u_max_sim", f"1D: u where the simulated w1 crosses 0 (T1 = {T1})",
                        math.degrees(u_max_sim), "deg"),
                 Number("1D.slope", "1D: d(w1^2)/du at u_max (nonzero)", slope,
                        "rad/s^2 per rad"),
@@ -835,7 +767,7 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
                  f"1C, 1D of Table 1); {_craft_line(craft)}; T₁ = {T1} N m (the text's "
                  "value)", fontsize=10.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig08.png")
+    path = save_figure(fig, out_dir, "000_fig08.png")
     return Item("000-fig8", "Figs. 8a-b - evolution of w1(u) for nu_MAX = 20 deg, cases 1C/1D",
                 [path], numbers,
                 caption=f"w1 against u, simulated (fs.simulate, T1 = {T1} N m) and the two "
@@ -845,8 +777,7 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
 # -- Figs. 10a-b ----------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig10")
+@builder
 def build_fig10(out_dir, *, quick=False, progress=False) -> Item:
     """000 Figs. 10a-b: flat-spin recovery from +z (w30 > 0) and -z (w30 < 0): the signs of
     w2, w3 are inverted, w1 is identical (the Euler equations with T = (T1, 0, 0) are
@@ -864,13 +795,13 @@ def build_fig10(out_dir, *, quick=False, progress=False) -> Item:
     for ax, run, tag, sgn in ((axes[0], plus, "a", ">"), (axes[1], minus, "b", "<")):
         for j in range(3):
             ax.plot(run["ts"], run["ys"][:, j], color=W_COLORS[j], lw=0.9, label=W_NAMES[j])
-        t_sep = _crossing(run["ts"], _dE_sep_np(craft, run["ys"]), "down")
+        t_sep = run["t_sep"]
         ax.axvline(t_sep, color="#d62728", ls="--", lw=0.9,
                    label=f"separatrix crossing at {t_sep:.2f} s")
         ax.axhline(0, color="0.5", lw=0.6)
         ax.set_ylabel(r"ωⱼ [rad/s]")
         ax.set_title(f"({tag}) ω₃₀ {sgn} 0: flat spin about "
-                     f"{'+' if sgn == '>' else '-'}z at 5 rpm", fontsize=10)
+                     f"{'+' if sgn == '>' else '-'}z at {_RPM}", fontsize=10)
         ax.legend(loc="upper left", fontsize=8)
         ax.set_ylim(-1.0, 1.0)
     axes[1].set_xlabel("time t [s]")
@@ -879,13 +810,13 @@ def build_fig10(out_dir, *, quick=False, progress=False) -> Item:
                  f"\n(ω₁ rises beyond the frame: {float(plus['ys'][-1, 0]):.1f} rad/s at "
                  f"{t_end:g} s; ω₁ is the same in (a) and (b))", fontsize=10)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig10.png")
+    path = save_figure(fig, out_dir, "000_fig10.png")
     d1 = float(np.max(np.abs(plus["ys"][:, 0] - minus["ys"][:, 0])))
     d23 = float(np.max(np.abs(plus["ys"][:, 1:] + minus["ys"][:, 1:])))
     numbers = [
-        Number("T1_star_plus", "T1* for +z", T1p, "N m", published="16.22",
+        Number("T1_star_plus", "T1* for +z", T1p, "N m", published=TEXT_000["T1_star"],
                note="same critical torque for -z"),
-        Number("T1_star_minus", "T1* for -z", T1m, "N m", published="16.22"),
+        Number("T1_star_minus", "T1* for -z", T1m, "N m", published=TEXT_000["T1_star"]),
         Number("u_star_minus", "u* for -z (branch of u0 = -90 deg)", math.degrees(usm), "deg"),
         Number("max_dw1", "max |w1(+z) - w1(-z)|", d1, "rad/s"),
         Number("max_w23_sum", "max |w2,3(+z) + w2,3(-z)|", d23, "rad/s"),
@@ -893,7 +824,7 @@ def build_fig10(out_dir, *, quick=False, progress=False) -> Item:
     ]
     return Item("000-fig10", "Figs. 10a-b - flat-spin recovery for w30 > 0 and w30 < 0", [path],
                 numbers,
-                caption=f"w1, w2, w3 against time under T1 = {T1} N m from the 5 rpm flat spin "
+                caption=f"w1, w2, w3 against time under T1 = {T1} N m from the {_RPM} flat spin "
                 "about +z and about -z: w2, w3 change sign, w1 is the same.")
 
 
@@ -905,31 +836,40 @@ def _recovery_run(quick):
 
 
 def _t_u0(run):
-    """First time [s] of u = 0, i.e. w3 = 0 with w2 > 0 (eq. 13), refined."""
-    return _event(run, lambda y: float(y[2]), "down")
+    """First time [s] of u = 0: the first w3 = 0 of the flat-spin recovery (eq. 13: w3 =
+    b sin u; w3 starts at +Omega0 and falls through zero with w2 > 0), the event t_w3_zero
+    of recovery.events."""
+    return run["t_w3_zero"]
 
 
-@timed
-@_progress("000-fig11")
+def _u_level(craft, w0, level):
+    """Parameters of the 'u_level' event of :func:`.common.next_event` for u = ``level``
+    [rad]."""
+    a, b = (float(v) for v in ma.ellipse_axes(craft, ma.delta_E(craft, jnp.asarray(w0))))
+    return (math.sin(level) / a, math.cos(level) / b)
+
+
+@builder
 def build_fig11(out_dir, *, quick=False, progress=False) -> Item:
     """000 Fig. 11: u(t) for the recovery from the pure flat spin (eq. 33 integrated, here the
     Euler equations), with the green line u* = 23.22 deg and the blue line u_sep = 10.93 deg;
     u crosses zero at t_u0 (printed 55.66 s) and decreases ever faster afterwards."""
     craft = _craft()
-    w0 = fs.flat_spin(spin_rpm=SPIN_RPM)
+    w0 = fs.flat_spin(spin_rpm=PAPER_SPIN_RPM)
     T1s, us = _crit(craft, w0)
     u_sep = _f(ma.u_sep(craft, _omega0_rate(), T1s))
     run = _recovery_run(quick)
     ts, u = run["ts"], run["u"]
     t_u0 = _t_u0(run)
-    t_star = _crossing(ts, u - us, "down")
-    t_usep = _crossing(ts, u - u_sep, "down")
+    # u falls monotonically from 90 deg (w1 >= 0 until the transition, u' = -k w1)
+    (t_star,) = event_times(craft, run["traj"], "u_level", "up", p=_u_level(craft, w0, us))
+    (t_usep,) = event_times(craft, run["traj"], "u_level", "up", p=_u_level(craft, w0, u_sep))
     plt = _agg()
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), gridspec_kw={"width_ratios": [1.0, 1.3]})
     for ax, (lo, hi), scale in zip(axes, ((0.0, 80.0), (0.0, 140.0)), (1 / DEG, 1.0),
                                    strict=True):
         sel = (ts >= lo) & (ts <= hi)
-        ax.plot(ts[sel], scale * u[sel], color=plots.MOTION_COLORS["fast_recovery"], lw=1.6,
+        ax.plot(ts[sel], scale * u[sel], color=plots.MOTION_COLORS[run["motion"]], lw=1.6,
                 label=f"u(t), T₁ = {T1_RUN} N m")
         ax.axhline(scale * us, color=C_USTAR, lw=1.3,
                    label=f"u* = {math.degrees(us):.2f}°: ω₁ touches 0")
@@ -937,7 +877,7 @@ def build_fig11(out_dir, *, quick=False, progress=False) -> Item:
                    label=f"uₛₑₚ = {math.degrees(u_sep):.2f}°: transition to x")
         ax.axhline(0, color="k", lw=0.7)
         ax.plot(t_u0, 0, "o", color="k", ms=6, zorder=5,
-                label=f"u = 0 at tᵤ₀ = {t_u0:.2f} s (paper: 55.66 s)")
+                label=f"u = 0 at tᵤ₀ = {t_u0:.2f} s (paper: {TEXT_000['t_u0']} s)")
         ax.set_xlim(lo, hi)
         ax.set_xlabel("time t [s]")
     axes[0].set_ylabel("eccentric anomaly u [deg]")
@@ -947,16 +887,17 @@ def build_fig11(out_dir, *, quick=False, progress=False) -> Item:
     axes[0].set_title("(zoom) the slow passage near u* and the transition")
     axes[0].legend(loc="lower left", fontsize=8)
     axes[1].set_title("the full run: u decreases ever faster after the transition")
-    fig.suptitle("000 Fig. 11 - function u(t) for the recovery from a perfect flat spin (5 rpm); "
+    fig.suptitle(f"000 Fig. 11 - function u(t) for the recovery from a perfect flat spin ({_RPM}); "
                  f"{_craft_line(craft)}", fontsize=10.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig11.png")
+    path = save_figure(fig, out_dir, "000_fig11.png")
     numbers = [
-        Number("u_star", "green line u* (eq. 27)", math.degrees(us), "deg", published="23.22"),
+        Number("u_star", "green line u* (eq. 27)", math.degrees(us), "deg",
+               published=TEXT_000["u_star"]),
         Number("u_sep", "blue line u_sep (eq. 28b)", math.degrees(u_sep), "deg",
-               published="10.93"),
+               published=TEXT_000["u_sep"]),
         Number("t_u0", f"t_u0: first u = 0 (w3 = 0), T1 = {T1_RUN} N m", t_u0, "s",
-               published="55.66", errata="E-000-F11",
+               published=TEXT_000["t_u0"], errata="E-000-F11",
                note="t_u0 moves by ~4 s per factor e in T1 - T1*; 55.66 s needs T1 = "
                "16.220297 N m; 001 Table 1 prints t(w3=0) = 55.527 s for 16.2203 N m"),
         Number("t_u_star", "time of closest approach u = u*", t_star, "s"),
@@ -971,8 +912,7 @@ def build_fig11(out_dir, *, quick=False, progress=False) -> Item:
 # -- Fig. 12 --------------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig12")
+@builder
 def build_fig12(out_dir, *, quick=False, progress=False) -> Item:
     """000 Fig. 12: w1, w2, w3 against time for the flat-spin recovery: w1 rises from zero to
     a local maximum after about 5.6 s, returns to (nearly) zero, and after the transition
@@ -981,15 +921,15 @@ def build_fig12(out_dir, *, quick=False, progress=False) -> Item:
     run = _recovery_run(quick)
     ts, ys = run["ts"], run["ys"]
     t1 = T1_RUN / _f(craft.A)
-    # first local maximum of w1: w1' = t1 - k1 w2 w3 from + to -
-    k1 = _f(craft.k1)
-    t_max = _event(run, lambda y: t1 - k1 * float(y[1]) * float(y[2]), "down")
+    # the first local maximum of w1 (w1' from + to -) and the following minimum, the
+    # first minimum of recovery.events (w1' from - to +)
+    (t_max,) = event_times(craft, run["traj"], "w1_rate", "down")
     w1_max = float(np.asarray(_eval1(run["traj"], jnp.asarray(t_max)))[0])
-    t_min = _event(run, lambda y: t1 - k1 * float(y[1]) * float(y[2]), "up")
+    t_min = run["t_first_min_w1"]
     w1_min = float(np.asarray(_eval1(run["traj"], jnp.asarray(t_min)))[0])
     late = ts >= ts[-1] - 40.0
     slope = float(np.polyfit(ts[late], ys[late, 0], 1)[0])
-    t_sep = _crossing(ts, _dE_sep_np(craft, ys), "down")
+    t_sep = run["t_sep"]
     plt = _agg()
     fig, axes = plt.subplots(2, 1, figsize=(10, 8.2), gridspec_kw={"height_ratios": [1.0, 1.0]})
     for ax, hi in zip(axes, (80.0, 140.0), strict=True):
@@ -1018,10 +958,10 @@ def build_fig12(out_dir, *, quick=False, progress=False) -> Item:
     fig.suptitle(f"000 Fig. 12 - functions ωⱼ(t) for the flat-spin recovery, T₁ = "
                  f"{T1_RUN} N m\n{_craft_line(craft)}", fontsize=10.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig12.png")
+    path = save_figure(fig, out_dir, "000_fig12.png")
     numbers = [
-        Number("t_w1_max", "time of the local maximum of w1", t_max, "s", published="5.6",
-               note="'after about 5.6 s'"),
+        Number("t_w1_max", "time of the local maximum of w1", t_max, "s",
+               published=TEXT_000["t_w1_max"], note="'after about 5.6 s'"),
         Number("w1_max", "local maximum of w1", w1_max, "rad/s"),
         Number("w1_min", "following minimum of w1 (near 0)", w1_min, "rad/s"),
         Number("slope", "late slope of w1 (last 40 s)", slope, "rad/s^2"),
@@ -1037,25 +977,21 @@ def build_fig12(out_dir, *, quick=False, progress=False) -> Item:
 # -- Figs. 13a-b ----------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig13")
+@builder
 def build_fig13(out_dir, *, quick=False, progress=False) -> Item:
     """000 Figs. 13a-b: T1 = 16.22 N m, marginally below T1* = 16.22022 N m: no recovery;
     the rates and u(t) are periodic (elliptic-function-like), u oscillates in [u_min, 90]."""
     craft = _craft()
-    w0 = fs.flat_spin(spin_rpm=SPIN_RPM)
+    w0 = fs.flat_spin(spin_rpm=PAPER_SPIN_RPM)
     T1s, us = _crit(craft, w0)
     t_end = 400.0
     run = _run("flat", T1_WEAK, t_end, quick)
     ts, ys, u = run["ts"], run["ys"], run["u"]
-    assert not run["recovered"]
-    # period: successive returns to u0 = 90 deg (w1 from - to +... u maxima where w1 = 0)
-    ret = np.where((ys[:-1, 0] < 0) & (ys[1:, 0] >= 0))[0]
-    t_ret = [float(ts[i] + (ts[i + 1] - ts[i]) * ys[i, 0] / (ys[i, 0] - ys[i + 1, 0]))
-             for i in ret]
-    period = 2 * t_ret[0] if t_ret else float("nan")
-    if len(t_ret) >= 2:
-        period = t_ret[1] - t_ret[0]
+    assert run["motion"] == MOTION_NAMES[NO_RECOVERY]
+    # period: successive returns to u0 = 90 deg, where w1 turns from - to + (eq. 18 gives
+    # w1^2(u0) = w10^2 = 0; u turns back at u_min, where w1 falls through zero)
+    t_ret = event_times(craft, run["traj"], "w1", "up", n=2)
+    period = t_ret[1] - t_ret[0]
     u_min = float(np.min(u))
     plt = _agg()
     fig, axes = plt.subplots(2, 1, figsize=(10, 8.0), sharex=True)
@@ -1066,8 +1002,8 @@ def build_fig13(out_dir, *, quick=False, progress=False) -> Item:
     axes[0].set_title(r"(a) body rates: periodic, ω₃ never reaches zero", fontsize=10)
     axes[0].legend(loc="upper right", fontsize=8, ncol=3)
     axes[0].set_ylim(-0.35, 0.95)
-    axes[1].plot(ts, np.degrees(u), color=plots.MOTION_COLORS["no_recovery"], lw=1.5,
-                 label="u(t) (no recovery)")
+    axes[1].plot(ts, np.degrees(u), color=plots.MOTION_COLORS[run["motion"]], lw=1.5,
+                 label=f"u(t) ({run['motion'].replace('_', ' ')})")
     axes[1].axhline(math.degrees(us), color=C_USTAR, lw=1.1,
                     label=f"u* = {math.degrees(us):.2f}°")
     axes[1].axhline(math.degrees(u_min), color="k", lw=0.8, ls="--",
@@ -1082,15 +1018,16 @@ def build_fig13(out_dir, *, quick=False, progress=False) -> Item:
     fig.suptitle(f"000 Figs. 13a-b - no flat-spin recovery: T₁ = {T1_WEAK} N m < T₁* = "
                  f"{T1s:.5f} N m\n{_craft_line(craft)}", fontsize=10.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig13.png")
+    path = save_figure(fig, out_dir, "000_fig13.png")
     numbers = [
-        Number("T1", "torque 'marginally too weak'", T1_WEAK, "N m", published="16.22",
+        Number("T1", "torque 'marginally too weak'", T1_WEAK, "N m",
+               published=TEXT_000["T1_weak"],
                note=f"T1* = {T1s:.6f} N m"),
         Number("period", "period of the no-recovery motion", period, "s"),
         Number("u_min", "u_min of the oscillation", math.degrees(u_min), "deg"),
         Number("w3_min", "min w3 (stays > 0)", float(np.min(ys[:, 2])), "rad/s"),
         Number("dEsep_min", "min dE_sep over the run (> 0: about z)",
-               float(np.min(_dE_sep_np(craft, ys))), "N m"),
+               float(jnp.min(fs.delta_E_sep(craft, jnp.asarray(ys)))), "N m"),
     ]
     return Item("000-fig13", "Figs. 13a-b - no flat-spin recovery case", [path], numbers,
                 caption=f"T1 = {T1_WEAK} N m (just below T1*): rates and u(t) over {t_end:g} s, "
@@ -1100,8 +1037,7 @@ def build_fig13(out_dir, *, quick=False, progress=False) -> Item:
 # -- Figs. 14a-b ----------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig14")
+@builder
 def build_fig14(out_dir, *, quick=False, progress=False) -> Item:
     """000 Figs. 14a-b: (a) D(u) restarted at u = 0 (eq. 36a) and its average (eq. 36b);
     (b) u(t) simulated and the approximate u(t) of eq. (38) (derived form, E-000-38) over
@@ -1123,7 +1059,7 @@ def build_fig14(out_dir, *, quick=False, progress=False) -> Item:
     diff = ua[win] - u[win]
     rate_ends = (diff[-1] - diff[0]) / (ts[win][-1] - ts[win][0])
     rate_fit = float(np.polyfit(ts[win], diff, 1)[0])
-    ua_p = np.asarray(ma.u_approx(craft, Om, T1, jnp.asarray(ts), 55.66))
+    ua_p = np.asarray(ma.u_approx(craft, Om, T1, jnp.asarray(ts), _published("t_u0")))
     rate_p = float(np.polyfit(ts[win], ua_p[win] - u[win], 1)[0])
     plt = _agg()
     fig, axes = plt.subplots(1, 2, figsize=(14, 5.4))
@@ -1154,15 +1090,15 @@ def build_fig14(out_dir, *, quick=False, progress=False) -> Item:
     ins.set_title(f"approx - numerical [rad]; slope {rate_fit:.4f} rad/s", fontsize=7.5)
     ins.tick_params(labelsize=7)
     ins.set_xlim(60, 140)
-    fig.suptitle(f"000 Figs. 14a-b - D(u) and its average; approximate u(t) (flat spin 5 rpm, "
+    fig.suptitle(f"000 Figs. 14a-b - D(u) and its average; approximate u(t) (flat spin {_RPM}, "
                  f"T₁ = {T1} N m); {_craft_line(craft)}", fontsize=10.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig14.png")
+    path = save_figure(fig, out_dir, "000_fig14.png")
     numbers = [
-        Number("t_u0", "t_u0 (u = 0) used to restart", t_u0, "s", published="55.66",
+        Number("t_u0", "t_u0 (u = 0) used to restart", t_u0, "s", published=TEXT_000["t_u0"],
                errata="E-000-F11"),
         Number("rate", "average growth rate of |u_approx - u| over 60-140 s (LSQ slope)",
-               abs(rate_fit), "rad/s", published="0.02", errata="E-000-F14",
+               abs(rate_fit), "rad/s", published=TEXT_000["u_approx_rate"], errata="E-000-F14",
                note=f"end-point rate {abs(rate_ends):.4f}; with the paper's t_u0 = 55.66 s "
                f"{abs(rate_p):.4f} rad/s"),
         Number("diff_140", "u_approx - u at 140 s", float(diff[-1]), "rad"),
@@ -1179,15 +1115,14 @@ def build_fig14(out_dir, *, quick=False, progress=False) -> Item:
 # -- Fig. 15 --------------------------------------------------------------------------------
 
 
-@timed
-@_progress("000-fig15")
+@builder
 def build_fig15(out_dir, *, quick=False, progress=False) -> Item:
     """000 Fig. 15: nutation angle about x, actual (eq. 39 on the simulated rates) and
     averaged (eq. 44 at the simulated u), after the transition; the average smooths the
     fast oscillation while the y,z-frequency keeps increasing. Also nu at u = 0 (text
     before eq. 39, printed 70.68 deg)."""
     craft = _craft()
-    w0 = fs.flat_spin(spin_rpm=SPIN_RPM)
+    w0 = fs.flat_spin(spin_rpm=PAPER_SPIN_RPM)
     Om = _omega0_rate()
     T1 = T1_RUN
     run = _recovery_run(quick)
@@ -1229,12 +1164,12 @@ def build_fig15(out_dir, *, quick=False, progress=False) -> Item:
     fig.suptitle(f"000 Fig. 15 - actual and average nutation angle, flat-spin recovery T₁ = "
                  f"{T1} N m\n{_craft_line(craft)}", fontsize=10.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_fig15.png")
+    path = save_figure(fig, out_dir, "000_fig15.png")
     numbers = [
         Number("nu_u0", "nutation angle at u = 0 (eq. 39 on the state at t_u0)", nu_u0, "deg",
-               published="70.68", errata="E-000-39"),
+               published=TEXT_000["nu_u0"], errata="E-000-39"),
         Number("nu_u0_paper_way", "arctan(B b / (A w1(u=0))), the paper's recipe", nu_paper_way,
-               "deg", published="70.68", note="with the semi-axis b instead of a"),
+               "deg", published=TEXT_000["nu_u0"], note="with the semi-axis b instead of a"),
         Number("nu_end", "actual nu at 140 s", float(nu[-1]), "deg"),
         Number("nu_avg_end", "average nu (eq. 44) at 140 s", float(nu_avg[-1]), "deg"),
         Number("rms", "rms(actual - average) for t > 100 s", rms, "deg"),
@@ -1260,8 +1195,7 @@ def _triangle_grid(n):
     return X, lo + V * (1 - lo)
 
 
-@timed
-@_progress("000-figA1")
+@builder
 def build_figA1(out_dir, *, quick=False, progress=False) -> Item:
     """000 Fig. A.1: curves of constant I_nor = I_ref/C (eq. A.1) over the feasible inertia
     triangle x = A/C, y = B/C, the loci I_ref = A (I_nor = x) and I_ref = B (I_nor = y), the
@@ -1272,12 +1206,13 @@ def build_figA1(out_dir, *, quick=False, progress=False) -> Item:
     n = 81 if quick else 241
     X, Y = _triangle_grid(n)
     w0 = jnp.array([0.0, 0.0, Om])
+    C = PAPER_INERTIA[2]  # the scale of the normalised torque; T1*/(C Omega0^2) is scale-free
 
     @jax.jit
     @jax.vmap
     def point(x, y):
-        c = fs.Spacecraft(x * 400.0, y * 400.0, jnp.asarray(400.0))
-        return ma.I_nor(c), ma.critical_torque(c, w0)[0] / (400.0 * Om**2)
+        c = fs.Spacecraft(x * C, y * C, jnp.asarray(C))
+        return ma.I_nor(c), ma.critical_torque(c, w0)[0] / (C * Om**2)
 
     inor, tn = (np.asarray(v).reshape(X.shape) for v in point(jnp.asarray(X.ravel()),
                                                             jnp.asarray(Y.ravel())))
@@ -1313,7 +1248,8 @@ def build_figA1(out_dir, *, quick=False, progress=False) -> Item:
                         fontsize=8, ha="right", va="top", color="#1f4e9c")
     ax.contour(X, Y, inor - X, levels=[0.0], colors="#2ca02c", linewidths=1.6)
     ax.contour(X, Y, inor - Y, levels=[0.0], colors="#d62728", linewidths=1.6)
-    ax.plot(0.5, 0.75, "*", color="#ff7f0e", mec="k", ms=16, zorder=6)
+    x_p, y_p = _f(craft.A / craft.C), _f(craft.B / craft.C)  # the paper craft (0.5, 0.75)
+    ax.plot(x_p, y_p, "*", color="#ff7f0e", mec="k", ms=16, zorder=6)
     I_nor_p = _f(ma.I_nor(craft))
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -1328,7 +1264,8 @@ def build_figA1(out_dir, *, quick=False, progress=False) -> Item:
         Line2D([], [], color="#d62728", lw=1.6, label="I_ref = B (I_nor = y)"),
         Line2D([], [], color="k", lw=2.2, label="feasible triangle (A < B < C, A + B ≥ C)"),
         Line2D([], [], marker="*", ls="", color="#ff7f0e", mec="k", ms=12,
-               label=f"paper craft (200, 300, 400): I_nor = {I_nor_p:.4f}"),
+               label="paper craft ({:g}, {:g}, {:g}): ".format(*PAPER_INERTIA)
+               + f"I_nor = {I_nor_p:.4f}"),
     ], loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=2, fontsize=7.6,
         frameon=False)
     ax.text(0.5, 0.985, "prolate edge y = 1: I_ref → ∞, T₁* → 0", ha="center", va="top",
@@ -1350,7 +1287,7 @@ def build_figA1(out_dir, *, quick=False, progress=False) -> Item:
         ok = (y > xl) & (y < 1.0) & (xl + y >= 1.0)
         ax.plot(xl, np.where(ok, y, np.nan), color="w", lw=1.0, ls="--")
     Tn_p = _crit(craft, w0)[0] / (_f(craft.C) * Om**2)
-    ax.plot(0.5, 0.75, "*", color="#ff7f0e", mec="k", ms=16, zorder=6,
+    ax.plot(x_p, y_p, "*", color="#ff7f0e", mec="k", ms=16, zorder=6,
             label=f"paper craft: T₁*/(C Ω₀²) = {Tn_p:.4f} (T₁* = {_crit(craft, w0)[0]:.2f} N m)")
     ax.plot([], [], "w--", label="I_nor = 0.5 and 1")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.11), fontsize=7.6, frameon=False)
@@ -1358,13 +1295,14 @@ def build_figA1(out_dir, *, quick=False, progress=False) -> Item:
     fig.suptitle("000 Fig. A.1 - curves with constant I_ref values over the inertia triangle "
                  "x = A/C, y = B/C", fontsize=10.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "000_figA1.png")
-    resid = _f(ma.inor_curve_residual(0.5, 0.75, I_nor_p))
+    path = save_figure(fig, out_dir, "000_figA1.png")
+    resid = _f(ma.inor_curve_residual(x_p, y_p, I_nor_p))
     numbers = [
         Number("x_paper", "text: the curve I_nor = A/C of the paper craft",
-               _f(craft.A / craft.C), "-", published="0.5"),
+               _f(craft.A / craft.C), "-", published=TEXT_000["I_nor_A_over_C"]),
         Number("I_nor_upper", "text: upper curve of the band A < I_ref < C (I_ref = C)",
-               1.0, "-", published="1", note="I_nor = 1 is I_ref = C by eq. (A.2)"),
+               1.0, "-", published=TEXT_000["I_nor_C"],
+               note="I_nor = 1 is I_ref = C by eq. (A.2)"),
         Number("I_nor_paper", "I_nor = I_ref/C of the paper craft (eq. A.2)", I_nor_p, "-",
                note="> 1: the paper craft has I_ref > C"),
         Number("I_ref_paper", "I_ref of the paper craft (eq. 21)", _f(craft.I_ref), "kg m^2"),

@@ -1,16 +1,20 @@
 """Reproduction of paper 001 (Janssens & van der Ha, equatorial torque): Tables 1-2 and
-Figs. 1-10 (issue 5), one builder per item.
+Figs. 1-10, one builder per item.
 
 Every builder ``build_x(out_dir, *, quick=False, progress=False) -> Item`` computes what the
 caption and the text describe with the library's public API, writes PNG(s) to ``out_dir``
-and returns the published numbers beside the computed ones (:mod:`.common`). The caller
-enables float64 (``jax.config.update("jax_enable_x64", True)``).
+and returns the published numbers (:mod:`flatspin_jax.analytic.published`) beside the
+computed ones (:mod:`.common`). The caller enables float64
+(``jax.config.update("jax_enable_x64", True)``).
 
-Paper craft A, B, C = 200, 300, 400 kg m^2, pure flat spin 5 rpm about +z (001 eq. 5).
-All time histories come from one compiled, vmapped function (:func:`runs`:
-``simulate`` + ``metrics_from_trajectory`` + a dense sampling), so the whole paper costs one
-diffrax compilation plus the Taylor zone-map classifier's (Figs. 2 and 6). Results are cached
-per (torque, horizon) within the process, so Table 1 and Figs. 7-8 share their runs.
+Paper craft A, B, C = 200, 300, 400 kg m^2, pure flat spin 5 rpm about +z (001 eq. 5;
+physics.units). All time histories come from one compiled, vmapped function (:func:`runs`:
+``simulate`` + ``metrics_from_trajectory`` + ``motion_code`` + a dense sampling), so the
+whole paper costs one diffrax compilation plus the Taylor zone-map classifier's (Figs. 2
+and 6). Results are cached per (torque, horizon) within the process, so Table 1 and
+Figs. 7-8 share their runs. Events that are not among the metrics (Fig. 4a's first positive
+minimum of w1, Fig. 8's returns of dE_max(t) to its asymptote) come from the same event
+locator (recovery.events.find_event, through :func:`.common.next_event`) on one solve.
 
 The torques of Figs. 4a-b and 5a-b are not printed in 001; the ones used here are chosen to
 show what the text describes (each caption says which, and why).
@@ -20,7 +24,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 
 import equinox as eqx
 import jax
@@ -28,28 +31,44 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..analytic import equatorial as eq
-from ..app.plots import MOTION_COLORS, _agg, plot_polar_sweep, plot_recovery, plot_zone_map
-from ..app.studies import PAPER_MEAN_ABS_DIFF
+from ..analytic.published import (
+    MEAN_ABS_DIFF_001,
+    TABLE1_001,
+    TABLE1_001_EVENTS,
+    TABLE2_001,
+    TABLE2_001_APPROXIMATE,
+    TABLE2_001_MAGNITUDE,
+    TEXT_001,
+)
+from ..app.plots import MOTION_COLORS, agg_pyplot, plot_polar_sweep, plot_recovery, plot_zone_map
+from ..app.studies import PAPER_MEAN_ABS_DIFF, fresnel_curve
 from ..batch.zonemap import zone_map
 from ..physics.body import Spacecraft, delta_E_max
 from ..physics.states import flat_spin
-from ..physics.units import rpm_to_rad_s
+from ..physics.torque import constant_torque, polar_torque
+from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rad_s_to_rpm, rpm_to_rad_s
 from ..recovery.classify import MOTION_NAMES, motion_code
 from ..recovery.events import metrics_from_trajectory
 from ..recovery.simulate import simulate
-from .common import Item, Number, timed
+from .common import Item, Number, builder, next_event, save_figure
 from .common import printed_tolerance as common_tol
 
-__all__ = ["ITEMS", "runs"] + [
+__all__ = ["ITEMS", "runs", "TABLE2_ERRATA", "QUICK_TABLE2_ROWS"] + [
     f"build_{n}" for n in ("table1", "table2", "fig1", "fig2", "fig3", "fig4", "fig5",
                            "fig6", "fig7", "fig8", "fig9", "fig10")]
 
-CRAFT = Spacecraft(200.0, 300.0, 400.0)
-SPIN_RPM = 5.0
-OMEGA0 = rpm_to_rad_s(SPIN_RPM)  # rad/s
-T_STAR_001 = 16.2203  # N m, 001 sec. 4 and Table 1 column T* (ERRATA E-001-T1-Tstar)
-GREEN = (10.0, -10.0)  # N m, 001 sec. 4, Fig. 6 green dot, Fig. 7b
-CRAFT_TXT = "A, B, C = 200, 300, 400 kg m$^2$, flat spin 5 rpm about +z"
+CRAFT = Spacecraft.paper()
+OMEGA0 = rpm_to_rad_s(PAPER_SPIN_RPM)  # rad/s
+T_STAR_001 = float(TEXT_001["T_star"])  # N m, 001 sec. 4 and Table 1 (E-001-T1-Tstar)
+GREEN = tuple(float(v) for v in TEXT_001["green_T"])  # N m, 001 sec. 4, Fig. 6, Fig. 7b
+CRAFT_TXT = ("A, B, C = {:g}, {:g}, {:g} kg m$^2$".format(*PAPER_INERTIA)
+             + f", flat spin {PAPER_SPIN_RPM:g} rpm about +z")
+
+
+def _floats(printed):
+    """Printed numbers (strings of analytic.published) as floats."""
+    return tuple(float(v) for v in printed)
+
 
 # -- the one compiled engine ----------------------------------------------------------------
 
@@ -74,19 +93,18 @@ def _runs_jit(craft, omega0, torques, t_end):
 
 
 def _key(T, t_end):
-    T = [float(v) for v in T] + [0.0] * (3 - len(T))
-    return (*T, float(t_end))
+    return (*(float(v) for v in np.asarray(constant_torque(T))), float(t_end))
 
 
 def runs(cases) -> list[dict]:
     """Simulate the paper craft from the 5 rpm flat spin for each (torque [N m], t_end [s])
     in ``cases`` (cached). Each result: ``T`` (3,), ``t`` (samples,) [s], ``w`` (samples, 3)
     [rad/s], ``dE`` = dE_max(t) [N m], ``m`` (dict of the RecoveryMetrics fields),
-    ``motion`` (name), ``w_ev`` (4, 3) the rates at the events t_first_min_w1, t_sep,
-    t_w3_zero, t_w2_zero."""
+    ``motion`` (name), ``code`` (its recovery.classify code), ``w_ev`` (4, 3) the rates at
+    the events t_first_min_w1, t_sep, t_w3_zero, t_w2_zero."""
     keys = [_key(T, te) for T, te in cases]
     todo = list(dict.fromkeys(k for k in keys if k not in _CACHE))
-    omega0 = flat_spin(spin_rpm=SPIN_RPM)
+    omega0 = flat_spin(spin_rpm=PAPER_SPIN_RPM)
     for i in range(0, len(todo), _LANES):
         chunk = todo[i:i + _LANES]
         pad = chunk + [chunk[-1]] * (_LANES - len(chunk))
@@ -101,7 +119,7 @@ def runs(cases) -> list[dict]:
                 "T": np.array(k[:3]), "t_end": k[3], "t": np.linspace(0.0, k[3], _SAMPLES),
                 "w": w, "dE": np.asarray(delta_E_max(CRAFT, jnp.asarray(w))),
                 "m": {f: v[j].item() for f, v in fields.items()},
-                "motion": MOTION_NAMES[int(code[j])], "w_ev": yev[j],
+                "motion": MOTION_NAMES[int(code[j])], "code": int(code[j]), "w_ev": yev[j],
             }
     return [_CACHE[k] for k in keys]
 
@@ -113,31 +131,12 @@ def run(T, t_end=200.0) -> dict:
 # -- helpers --------------------------------------------------------------------------------
 
 
-def _builder(fn):
-    """common.timed, then one progress line per item."""
-    t = timed(fn)
-
-    @functools.wraps(fn)
-    def wrapper(out_dir, *, quick=False, progress=False):
-        os.makedirs(out_dir, exist_ok=True)
-        item = t(out_dir, quick=quick, progress=progress)
-        if progress:
-            bad = sum(n.status == "UNEXPLAINED" for n in item.numbers)
-            print(f"  {item.id:<12} {item.seconds:6.1f} s  {len(item.numbers):3d} numbers"
-                  f"{f', {bad} UNEXPLAINED' if bad else ''}  -> "
-                  + ", ".join(os.path.basename(p) for p in item.paths), flush=True)
-        return item
-
-    wrapper.__wrapped__ = fn
-    return wrapper
-
-
-def _save(fig, out_dir, name, dpi=120):
-    plt = _agg()
-    path = os.path.join(out_dir, name)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+@functools.lru_cache(maxsize=8)
+def _trajectory(T, t_end):
+    """One solve of the paper craft from the 5 rpm flat spin under ``T`` [N m] (a tuple)
+    to ``t_end`` [s], for events beyond the metrics of :func:`runs`."""
+    return simulate(CRAFT, flat_spin(spin_rpm=PAPER_SPIN_RPM), constant_torque(T),
+                    t_end=t_end)
 
 
 def _events(r):
@@ -146,17 +145,18 @@ def _events(r):
             for k in ("t_first_min_w1", "t_sep", "t_w3_zero", "t_w2_zero")}
 
 
-def _first_positive_min_w1(r):
-    """First local minimum of w1 with w1 > 0 [s] (parabolic refinement on the samples)."""
-    t, w1 = r["t"], r["w"][:, 0]
-    j = np.where((w1[1:-1] < w1[:-2]) & (w1[1:-1] <= w1[2:]) & (w1[1:-1] > 0))[0]
-    if not j.size:
-        return float("nan")
-    i = j[0] + 1
-    y0, y1, y2 = w1[i - 1], w1[i], w1[i + 1]
-    h = t[1] - t[0]
-    den = y0 - 2 * y1 + y2
-    return float(t[i] + (0.5 * h * (y0 - y2) / den if den != 0 else 0.0))
+def _first_positive_min_w1(T, t_end):
+    """First local minimum of w1 with w1 > 0 [s] under ``T`` [N m]: the minima of w1 (w1'
+    from - to +, recovery.events.find_event) in turn until w1 > 0 there; NaN if none by
+    ``t_end`` [s]."""
+    traj = _trajectory(tuple(T), float(t_end))
+    ev = None
+    while True:
+        ev = next_event(CRAFT, traj, "w1_rate", "up", after=ev)
+        if not bool(ev.found):
+            return float("nan")
+        if float(traj.evaluate(ev.t)[0]) > 0:
+            return float(ev.t)
 
 
 def _rates_axes(ax, r, *, t_max=None, legend=True):
@@ -180,33 +180,26 @@ def _motion_label(r):
 
 # -- 001 Table 1 ----------------------------------------------------------------------------
 
-#: column -> torque [N m], event times [s], w1 at them [rad/s] (None: printed "~0"), t_s [s],
-#: dE_max initial / final [N m]. As printed.
-TABLE1 = {
-    "T*": dict(T=(T_STAR_001, 0.0), times=("32.874", "53.188", "55.527", "61.291"),
-               w1=(None, "0.140", "0.275", "1.117"), t_s="49.136",
-               dE=("54.831", "54.831")),
-    "10,-10": dict(T=GREEN, times=("20.133", "35.6", "43.242", "47.317"),
-                   w1=("0.022", "0.333", "0.576", "0.794"), t_s="31.365",
-                   dE=("54.831", "4.875")),
-}
-_EV_ROWS = (("t_first_min_w1", "1st minimum of w1"), ("t_sep", "dE_sep = 0"),
-            ("t_w3_zero", "w3 = 0"), ("t_w2_zero", "w2 = 0"))
+def _table1_torque(column):
+    """The torque [N m] of a column of 001 Table 1 (analytic.published.TABLE1_001)."""
+    return _floats(TABLE1_001[column]["T"])
 
 
-@_builder
+@builder
 def build_table1(out_dir, *, quick=False, progress=False) -> Item:
     """001 Table 1: events of the recoveries under T = (T*, 0) (Fig. 7a) and (10, -10) N m
     (Fig. 7b); drawn as a table of published vs computed values."""
-    res = runs([(TABLE1[c]["T"], 200.0) for c in TABLE1])
+    res = runs([(_table1_torque(c), 200.0) for c in TABLE1_001])
     nums = [Number("T_star", "T* of the column T = {T*, 0} (001 sec. 4) [N m]",
-                   float(eq.T1_star_flat(CRAFT, OMEGA0)), "N m", "16.2203", errata="E-001-T1-Tstar",
+                   float(eq.T1_star_flat(CRAFT, OMEGA0)), "N m", TEXT_001["T_star"],
+                   errata="E-001-T1-Tstar",
                    note="exact root of 000 eqs. 26-27; the column is simulated at 16.2203")]
     rows = []
-    for (col, spec), r in zip(TABLE1.items(), res, strict=True):
+    for (col, spec), r in zip(TABLE1_001.items(), res, strict=True):
         m = r["m"]
         tag = "E-001-T1-Tstar" if col == "T*" else None
-        for (key, label), tp, wp, wev in zip(_EV_ROWS, spec["times"], spec["w1"], r["w_ev"],
+        for (key, label), tp, wp, wev in zip(TABLE1_001_EVENTS, spec["times"], spec["w1"],
+                                             r["w_ev"],
                                              strict=True):
             nums.append(Number(f"{col}/{key}", f"{label}, time ({col})", m[key], "s", tp,
                                errata=tag))
@@ -243,7 +236,7 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
 
 
 def _table_png(out_dir, name, title, header, rows, foot, status=None):
-    plt = _agg()
+    plt = agg_pyplot()
     h = 0.9 + 0.24 * (len(rows) + 1)
     fig, ax = plt.subplots(figsize=(10.5, h))
     ax.axis("off")
@@ -261,24 +254,11 @@ def _table_png(out_dir, name, title, header, rows, foot, status=None):
     ax.set_title(title, fontsize=10)
     fig.text(0.5, 0.01, foot, ha="center", va="bottom", fontsize=7.5, color="0.3")
     fig.tight_layout(rect=(0, 0.06, 1, 1))
-    return _save(fig, out_dir, name, dpi=130)
+    return save_figure(fig, out_dir, name, dpi=130)
 
 
 # -- 001 Table 2 ----------------------------------------------------------------------------
 
-#: -alpha [deg] -> printed (T1, T2) [N m], t(w1,min), t_sep, t(w3 = 0) [s], dE_max(inf) [N m].
-TABLE2 = {
-    31.08: (("13.71", "-8.25"), "14.85", "17.55", "21.41", "18"),
-    40.0: (("12.26", "-10.28"), "16.61", "20.86", "25.71", "8"),
-    45.0: (("11.31", "-11.31"), "17.96", "24.28", "30.79", "3.5"),
-    50.0: (("10.28", "-12.25"), "19.14", "28.66", "39.56", "1.17"),
-    50.5: (("10.18", "-12.35"), "19.23", "29.10", "40.42", "1.135"),
-    51.0: (("10.07", "-12.43"), "19.31", "29.52", "41.06", "1.14"),
-    55.0: (("9.18", "-13.01"), "19.75", "32.81", "43.03", "2"),
-    60.0: (("8", "-13.86"), "19.75", "35.63", "45.60", "3.25"),
-    65.0: (("6.76", "-14.5"), "19.65", "39.91", "53", "2.2"),
-    70.0: (("5.47", "-15.03"), "19.56", "50.87", "180", "0.11"),  # printed "5.4715.03"
-}
 #: Known deviations (ERRATA.md) by (row, quantity).
 TABLE2_ERRATA = {
     (31.08, "T1"): "E-001-T2-31", (31.08, "T2"): "E-001-T2-31",
@@ -290,13 +270,21 @@ TABLE2_ERRATA = {
 QUICK_TABLE2_ROWS = (31.08, 50.5, 55.0, 70.0)
 
 
+#: |T| [N m] of every row of 001 Table 2 (its title).
+T2_MAGNITUDE = float(TABLE2_001_MAGNITUDE)
+
+
+def _polar16(alpha):
+    """(T1, T2) [N m] of |T| = 16 N m at -``alpha`` [deg], toward -y (001 Table 2)."""
+    return tuple(float(v) for v in polar_torque(T2_MAGNITUDE, -math.radians(alpha))[:2])
+
+
 def _table2_torque(alpha):
     """The torque that reproduces each row: 16 N m at -alpha, except row 31.08 which the
     paper simulated at its printed (13.71, -8.25) N m (ERRATA E-001-T2-31)."""
     if alpha == 31.08:
-        return (13.71, -8.25)
-    a = math.radians(alpha)
-    return (16.0 * math.cos(a), -16.0 * math.sin(a))
+        return _floats(TABLE2_001[alpha][0])
+    return _polar16(alpha)
 
 
 def _min_alpha_dE(alphas, dE):
@@ -312,19 +300,19 @@ def _min_alpha_dE(alphas, dE):
     return float(alphas[i])
 
 
-@_builder
+@builder
 def build_table2(out_dir, *, quick=False, progress=False) -> Item:
     """001 Table 2: |T| = 16 N m at -alpha = 31.08 ... 70 deg."""
-    alphas = QUICK_TABLE2_ROWS if quick else tuple(TABLE2)
+    alphas = QUICK_TABLE2_ROWS if quick else tuple(TABLE2_001)
     fine = np.linspace(49.0, 52.5, 5 if quick else 15)
     res = runs([(_table2_torque(a), 200.0) for a in alphas]
                + [(_table2_torque(a), 200.0) for a in fine])
     nums, rows, colours = [], [], []
     for a, r in zip(alphas, res[:len(alphas)], strict=True):
-        (T1p, T2p), tmin, tsep, tw3, dEp = TABLE2[a]
+        (T1p, T2p), tmin, tsep, tw3, dEp = TABLE2_001[a]
         m = r["m"]
-        ar = math.radians(a)
-        vals = {"T1": 16.0 * math.cos(ar), "T2": -16.0 * math.sin(ar),
+        T1n, T2n = _polar16(a)
+        vals = {"T1": T1n, "T2": T2n,
                 "t_min": m["t_first_min_w1"], "t_sep": m["t_sep"], "t_w3": m["t_w3_zero"],
                 "dE": m["dE_max_final"]}
         pub = {"T1": T1p, "T2": T2p, "t_min": tmin, "t_sep": tsep, "t_w3": tw3, "dE": dEp}
@@ -336,7 +324,7 @@ def build_table2(out_dir, *, quick=False, progress=False) -> Item:
         row_nums = []
         for q in ("T1", "T2", "t_min", "t_sep", "t_w3", "dE"):
             tol = None
-            if q == "dE" and a in (31.08, 40.0):
+            if q == "dE" and a in TABLE2_001_APPROXIMATE:
                 tol = 1.0  # printed "~18", "~8"
             if q in ("t_min", "t_sep", "t_w3"):
                 tol = 2 * common_tol(pub[q])  # one unit of the last digit (rounded inputs,
@@ -349,7 +337,7 @@ def build_table2(out_dir, *, quick=False, progress=False) -> Item:
             if q in ("T1", "T2") and a == 70.0:
                 note = "printed '5.4715.03' (lost separator, E-001-T2-70)"
             if a == 31.08 and q not in ("T1", "T2"):
-                note = "simulated at the printed (13.71, -8.25) N m (E-001-T2-31)"
+                note = f"simulated at the printed ({T1p}, {T2p}) N m (E-001-T2-31)"
             n = Number(f"{a:g}/{q}", f"-alpha = {a:g} deg: {labels[q]}", vals[q], units[q],
                        pub[q], tolerance=tol, errata=tag, note=note)
             row_nums.append(n)
@@ -362,11 +350,12 @@ def build_table2(out_dir, *, quick=False, progress=False) -> Item:
     fr = res[len(alphas):]
     a_min = _min_alpha_dE(fine, [r["m"]["dE_max_final"] for r in fr])
     nums.append(Number("alpha_min_dE", "-alpha of the least dE_max(inf) at |T| = 16 N m "
-                       "(001 sec. 4 text)", a_min, "deg", "50.5", errata="E-001-T2-dE",
+                       "(001 sec. 4 text)", a_min, "deg", TEXT_001["alpha_min_dE"],
+                       errata="E-001-T2-dE",
                        note=f"parabola through the least of {len(fine)} samples over "
                             f"{fine[0]:g}..{fine[-1]:g} deg"))
     nums.append(Number("T_star_text", "T* quoted for comparison with |T| (001 sec. 4)",
-                       float(eq.T1_star_flat(CRAFT, OMEGA0)), "N m", "16.2203",
+                       float(eq.T1_star_flat(CRAFT, OMEGA0)), "N m", TEXT_001["T_star"],
                        errata="E-001-T1-Tstar"))
     path = _table_png(out_dir, "001_table2.png",
                       "001 Table 2: |T| = 16 N m, varying angle alpha (published | computed)",
@@ -374,7 +363,8 @@ def build_table2(out_dir, *, quick=False, progress=False) -> Item:
                        "t(w3=0) [s]", "dE_max(inf) [N m]", "motion"), rows,
                       f"{CRAFT_TXT}; T = 16 (cos alpha, sin alpha) N m (row 31.08: printed "
                       "torque); t_end = 200 s; dE_max(inf): 200 s tail estimate.\n"
-                      f"Least dE_max(inf) at -alpha = {a_min:.2f} deg (paper 50.5). Deviations "
+                      f"Least dE_max(inf) at -alpha = {a_min:.2f} deg (paper "
+                      f"{TEXT_001['alpha_min_dE']}). Deviations "
                       "beyond the printed digits: ERRATA.md E-001-T2-*")
     return Item("001-table2", "Table 2. Results for varying angle alpha and torque magnitude "
                 "16 N m", [path], nums,
@@ -392,14 +382,15 @@ def _dec(text):
 # -- Fig. 1 ---------------------------------------------------------------------------------
 
 
-@_builder
+@builder
 def build_fig1(out_dir, *, quick=False, progress=False) -> Item:
     """001 Figs. 1a-c: w1-w2 trajectories for T1 = 16.22 N m, T2 = +-10 N m against the
     linear ellipse (eqs. 13-14); w3 against the averaged spin Omega(t) (eqs. 18)."""
-    plt = _agg()
+    plt = agg_pyplot()
     wn = float(eq.omega_n(CRAFT, OMEGA0))
     Tn = 2 * math.pi / wn
-    Ta, Tb = (16.22, 10.0), (16.22, -10.0)
+    Ta = _floats((TEXT_001["fig1_T1"], TEXT_001["fig1a_T2"]))
+    Tb = _floats((TEXT_001["fig1_T1"], TEXT_001["fig1b_T2"]))
     ra, rb = runs([(Ta, Tn), (Tb, Tn)])
     rc = run(Tb, 40.0)
     fig, axes = plt.subplots(1, 3, figsize=(15.5, 6.4))
@@ -420,8 +411,7 @@ def build_fig1(out_dir, *, quick=False, progress=False) -> Item:
         ax.plot(0, 0, "o", color="#d62728", ms=5, label="start (pure flat spin)")
         ts = r["m"]["t_sep"]
         if math.isfinite(ts) and ts <= Tn:
-            j = int(np.searchsorted(r["t"], ts))
-            ax.plot(*r["w"][j, :2], "s", color="#d62728", ms=6,
+            ax.plot(*r["w_ev"][1, :2], "s", color="#d62728", ms=6,
                     label=rf"separatrix crossing $t_{{sep}}$ = {ts:.2f} s")
         ax.set_xlabel(r"$\omega_1$ [rad/s]")
         ax.set_ylabel(r"$\omega_2$ [rad/s]")
@@ -430,9 +420,10 @@ def build_fig1(out_dir, *, quick=False, progress=False) -> Item:
         ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=1,
                   frameon=False)
         ax.set_title(f"Fig. 1{tag}: $T_1$ = {T[0]:g} N m, $T_2$ = {T[1]:g} N m", fontsize=10)
-        nums += [Number(f"1{tag}/T1", f"Fig. 1{tag} T1 (caption)", T[0], "N m", "16.22"),
+        nums += [Number(f"1{tag}/T1", f"Fig. 1{tag} T1 (caption)", T[0], "N m",
+                        TEXT_001["fig1_T1"]),
                  Number(f"1{tag}/T2", f"Fig. 1{tag} T2 (caption)", T[1], "N m",
-                        "10" if T[1] > 0 else "-10"),
+                        TEXT_001[f"fig1{tag}_T2"]),
                  Number(f"1{tag}/w1C", f"Fig. 1{tag} ellipse centre w1C (eq. 14a)", c[0],
                         "rad/s"),
                  Number(f"1{tag}/w2C", f"Fig. 1{tag} ellipse centre w2C (eq. 14b)", c[1],
@@ -456,7 +447,7 @@ def build_fig1(out_dir, *, quick=False, progress=False) -> Item:
     fig.suptitle(f"001 Figs. 1a-c: equatorial rates in the linear flat-spin model; {CRAFT_TXT}",
                  fontsize=11)
     fig.tight_layout()
-    path = _save(fig, out_dir, "001_fig1.png")
+    path = save_figure(fig, out_dir, "001_fig1.png")
     return Item("001-fig1", "Figs. 1. Trajectories of w1, w2 for T1 = 16.22 N m; a) T2 = 10; "
                 "b) T2 = -10 N m; c) averaged spin", [path], nums,
                 "a, b: numerical (w1, w2) over one nutation period 2 pi/w_n against the ellipse "
@@ -473,7 +464,8 @@ _ZONES: dict = {}
 def _zones(quick):
     n = 32 if quick else 128
     if n not in _ZONES:
-        _ZONES[n] = zone_map(CRAFT, flat_spin(spin_rpm=SPIN_RPM), grid=(n, n), t_end=200.0)
+        _ZONES[n] = zone_map(CRAFT, flat_spin(spin_rpm=PAPER_SPIN_RPM), grid=(n, n),
+                             t_end=200.0)
     return _ZONES[n]
 
 
@@ -482,7 +474,7 @@ def _zone_numbers(z):
             for k, v in z.counts().items()]
 
 
-@_builder
+@builder
 def build_fig2(out_dir, *, quick=False, progress=False) -> Item:
     """001 Fig. 2: zones of motion over (T1, T2) (Taylor batch classifier)."""
     z = _zones(quick)
@@ -491,11 +483,11 @@ def build_fig2(out_dir, *, quick=False, progress=False) -> Item:
         f"{CRAFT_TXT}; t$_{{end}}$ = {z.t_end:g} s; {z.t1.size} x {z.t2.size} cells"))
     _relegend(fig.axes[0], drop=lambda lab: lab.startswith("|T| = ") and "N m" in lab
               and not any(ch.isdigit() for ch in lab))
-    path = _save(fig, out_dir, "001_fig2.png", dpi=110)
-    nums = [Number("T_star", "T* (red dot, 001 sec. 3.2/4)", z.T_star, "N m", "16.2203",
-                   errata="E-001-T1-Tstar"),
+    path = save_figure(fig, out_dir, "001_fig2.png", dpi=110)
+    nums = [Number("T_star", "T* (red dot, 001 sec. 3.2/4)", z.T_star, "N m",
+                   TEXT_001["T_star"], errata="E-001-T1-Tstar"),
             Number("u_star", "u* at the unstable stationary solution (001 sec. 3.2)",
-                   math.degrees(eq.U_STAR), "deg", "23.2"),
+                   math.degrees(eq.U_STAR), "deg", TEXT_001["u_star"]),
             Number("mu1_star", "mu1* (eq. 24a)", float(eq.mu1_star(CRAFT)), "")]
     nums += _zone_numbers(z)
     return Item("001-fig2", "Fig. 2. Flat-spin recovery by equatorial torque (T1 > 0, any T2)",
@@ -506,7 +498,7 @@ def build_fig2(out_dir, *, quick=False, progress=False) -> Item:
                 "(red), grey: no crossing by 200 s in the 4th quadrant.")
 
 
-@_builder
+@builder
 def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
     """001 Fig. 6: the zone map with the circles |T| = 16 (red), 20, 30 N m, the green dot
     T = (10, -10) N m and the white arrow at the least dE_max(inf) on |T| = 16 N m."""
@@ -517,7 +509,7 @@ def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
     ax = fig.axes[0]
     th = np.linspace(-math.pi / 2, math.pi / 2, 721)
     ax.plot(16 * np.cos(th), 16 * np.sin(th), color="#d62728", lw=2.0, zorder=5)
-    a = math.radians(-50.5)
+    a = -math.radians(float(TEXT_001["alpha_min_dE"]))
     p = np.array([16 * math.cos(a), 16 * math.sin(a)])
     ax.annotate("", xy=p, xytext=p + np.array([11.0, -13.0]), zorder=8,
                 arrowprops=dict(arrowstyle="-|>", color="white", lw=2.2, mutation_scale=16))
@@ -529,11 +521,11 @@ def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
     from matplotlib.lines import Line2D
     _relegend(ax, extra=[Line2D([], [], color="#d62728", lw=2.0,
                                 label="|T| = 16 N m (Table 2, Fig. 10b)")])
-    path = _save(fig, out_dir, "001_fig6.png", dpi=110)
+    path = save_figure(fig, out_dir, "001_fig6.png", dpi=110)
     g = run(GREEN, 200.0)
     nums = [Number("green_norm", "|T| of the green dot T = (10, -10) N m (001 sec. 4)",
-                   math.hypot(*GREEN), "N m", "14.14"),
-            Number("T_star", "T* (red dot, 001 sec. 4)", z.T_star, "N m", "16.2203",
+                   math.hypot(*GREEN), "N m", TEXT_001["green_norm"]),
+            Number("T_star", "T* (red dot, 001 sec. 4)", z.T_star, "N m", TEXT_001["T_star"],
                    errata="E-001-T1-Tstar"),
             Number("green_t_sep", "t_sep of the green dot (fast recovery)", g["m"]["t_sep"],
                    "s", note=f"class: {g['motion']}")]
@@ -559,11 +551,11 @@ def _relegend(ax, *, drop=None, extra=()):
 # -- Fig. 3 ---------------------------------------------------------------------------------
 
 
-@_builder
+@builder
 def build_fig3(out_dir, *, quick=False, progress=False) -> Item:
     """001 Fig. 3: spin-up about the major axis, T = (10, 100) N m, 5 rpm."""
-    plt = _agg()
-    T, te = (10.0, 100.0), 150.0
+    plt = agg_pyplot()
+    T, te = _floats(TEXT_001["fig3_T"]), 150.0
     r = run(T, te)
     Om = np.asarray(eq.averaged_spin(CRAFT, OMEGA0, jnp.asarray(T), jnp.asarray(r["t"])))
     fig, ax = plt.subplots(figsize=(9, 5))
@@ -574,13 +566,14 @@ def build_fig3(out_dir, *, quick=False, progress=False) -> Item:
                  f"$\\omega_{{30}}$ = 5 rpm\n{_motion_label(r)} (no separatrix crossing by "
                  f"{te:g} s): all three rates grow; {CRAFT_TXT}", fontsize=9.5)
     fig.tight_layout()
-    path = _save(fig, out_dir, "001_fig3.png")
+    path = save_figure(fig, out_dir, "001_fig3.png")
     w = r["w"]
     half = r["t"] >= 0.5 * te
     amp = np.max(np.abs(w[half]), axis=0)
-    nums = [Number("T1", "T1 (caption)", T[0], "N m", "10"),
-            Number("T2", "T2 (caption)", T[1], "N m", "100"),
-            Number("w30", "w3(0) (caption)", w[0, 2] * 60 / (2 * math.pi), "rpm", "5"),
+    nums = [Number("T1", "T1 (caption)", T[0], "N m", TEXT_001["fig3_T"][0]),
+            Number("T2", "T2 (caption)", T[1], "N m", TEXT_001["fig3_T"][1]),
+            Number("w30", "w3(0) (caption)", rad_s_to_rpm(w[0, 2]), "rpm",
+                   TEXT_001["fig3_w30_rpm"]),
             Number("recovered", "separatrix crossed by t_end (1 = yes)",
                    float(r["m"]["recovered"]), "", note=r["motion"]),
             Number("max_w1_late", f"max |w1| over [{te / 2:g}, {te:g}] s", amp[0], "rad/s"),
@@ -598,13 +591,13 @@ FIG4A_T = (11.0, -2.0)  # N m, not printed in 001: near the T1 axis, T1 < T*
 FIG4B_T = (2.0, -10.0)  # N m, not printed in 001: near the T2 axis
 
 
-@_builder
+@builder
 def build_fig4(out_dir, *, quick=False, progress=False) -> Item:
     """001 Figs. 4a,b: 4th-quadrant recoveries near the T1 axis (first positive w1 minimum
     ~95 s, w3 = 0 at ~105 s) and near the T2 axis (w3 = 0 only after 300 s)."""
-    plt = _agg()
+    plt = agg_pyplot()
     ra, rb = runs([(FIG4A_T, 150.0), (FIG4B_T, 450.0)])
-    tpm = _first_positive_min_w1(ra)
+    tpm = _first_positive_min_w1(FIG4A_T, 150.0)
     fig, axes = plt.subplots(2, 1, figsize=(10, 8.6))
     for ax, r, tag in ((axes[0], ra, "a"), (axes[1], rb, "b")):
         _rates_axes(ax, r, legend=False)
@@ -625,18 +618,21 @@ def build_fig4(out_dir, *, quick=False, progress=False) -> Item:
     fig.suptitle(f"001 Figs. 4a,b: recoveries in the 4th quadrant with $T_1 < T^*$; {CRAFT_TXT}"
                  "\n(torques not printed in 001; chosen to show the text's events)", fontsize=10)
     fig.tight_layout()
-    path = _save(fig, out_dir, "001_fig4.png")
+    path = save_figure(fig, out_dir, "001_fig4.png")
     note = "torque of Fig. 4a not printed; T = (11, -2) N m chosen"
-    nums = [Number("4a/t_first_pos_min_w1", "Fig. 4a: first positive minimum of w1 (t ~ 95 s)",
-                   tpm, "s", "95", tolerance=5.0, note=note + "; '~95' taken as +-5 s"),
-            Number("4a/t_w3_zero", "Fig. 4a: crossing w3 = 0 (t ~ 105 s)",
-                   ra["m"]["t_w3_zero"], "s", "105", tolerance=5.0,
-                   note=note + "; '~105' taken as +-5 s"),
-            Number("4b/t_w3_zero", "Fig. 4b: crossing w3 = 0 (paper: t > 300 s)",
+    t4a, t4a_w3 = TEXT_001["fig4a_t_first_pos_min_w1"], TEXT_001["fig4a_t_w3_zero"]
+    t4b = TEXT_001["fig4b_t_w3_zero_after"]
+    nums = [Number("4a/t_first_pos_min_w1",
+                   f"Fig. 4a: first positive minimum of w1 (t ~ {t4a} s)", tpm, "s", t4a,
+                   tolerance=5.0, note=note + f"; '~{t4a}' taken as +-5 s"),
+            Number("4a/t_w3_zero", f"Fig. 4a: crossing w3 = 0 (t ~ {t4a_w3} s)",
+                   ra["m"]["t_w3_zero"], "s", t4a_w3, tolerance=5.0,
+                   note=note + f"; '~{t4a_w3}' taken as +-5 s"),
+            Number("4b/t_w3_zero", f"Fig. 4b: crossing w3 = 0 (paper: t > {t4b} s)",
                    rb["m"]["t_w3_zero"], "s",
                    note="torque of Fig. 4b not printed; T = (2, -10) N m chosen; printed "
-                        "'t > 300 s': " + ("holds" if rb["m"]["t_w3_zero"] > 300 else
-                                           "does NOT hold")),
+                        f"'t > {t4b} s': " + ("holds" if rb["m"]["t_w3_zero"] > float(t4b)
+                                              else "does NOT hold")),
             Number("4b/t_sep", "Fig. 4b: separatrix crossing", rb["m"]["t_sep"], "s")]
     return Item("001-fig4", "Figs. 4. Recoveries near the T1 axis (a) and near the T2 axis (b)",
                 [path], nums,
@@ -651,11 +647,11 @@ FIG5A_T = (20.0, -20.0)  # N m, not printed: a 4th-quadrant torque with dE_max(i
 FIG5B_T = (30.0, 10.0)  # N m, not printed: a 1st-quadrant recovery (T1 > T**)
 
 
-@_builder
+@builder
 def build_fig5(out_dir, *, quick=False, progress=False) -> Item:
     """001 Figs. 5a,b: dE_max(t) for a recovery with T2 < 0 (drops from 54.83 to ~21 N m)
     and with T2 > 0 (rises first, then settles)."""
-    plt = _agg()
+    plt = agg_pyplot()
     ra, rb = runs([(FIG5A_T, 200.0), (FIG5B_T, 200.0)])
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
     for ax, r, tag in ((axes[0], ra, "a"), (axes[1], rb, "b")):
@@ -680,11 +676,12 @@ def build_fig5(out_dir, *, quick=False, progress=False) -> Item:
                  "(torques not printed in 001: a) chosen for $\\Delta E_{max}(\\infty)$ ~ 21 "
                  "N m, b) a 1st-quadrant recovery)", fontsize=10)
     fig.tight_layout()
-    path = _save(fig, out_dir, "001_fig5.png")
+    path = save_figure(fig, out_dir, "001_fig5.png")
     nums = [Number("5a/dE_initial", "Fig. 5a: initial dE_max", ra["m"]["dE_max_initial"], "N m",
-                   "54.83"),
-            Number("5a/dE_inf", "Fig. 5a: asymptotic dE_max(inf) ~ 21", ra["m"]["dE_max_final"],
-                   "N m", "21", note="torque of Fig. 5a not printed; T = (20, -20) N m chosen"),
+                   TEXT_001["fig5a_dE_initial"]),
+            Number("5a/dE_inf", f"Fig. 5a: asymptotic dE_max(inf) ~ {TEXT_001['fig5a_dE_inf']}",
+                   ra["m"]["dE_max_final"], "N m", TEXT_001["fig5a_dE_inf"],
+                   note="torque of Fig. 5a not printed; T = (20, -20) N m chosen"),
             Number("5b/dE_inf", "Fig. 5b: dE_max(inf)", rb["m"]["dE_max_final"], "N m",
                    note="torque of Fig. 5b not printed; T = (30, 10) N m chosen"),
             Number("5b/dE_peak", "Fig. 5b: peak of dE_max(t) (rises first)",
@@ -699,10 +696,10 @@ def build_fig5(out_dir, *, quick=False, progress=False) -> Item:
 # -- Figs. 7 and 8 ---------------------------------------------------------------------------
 
 
-@_builder
+@builder
 def build_fig7(out_dir, *, quick=False, progress=False) -> Item:
     """001 Figs. 7a,b: w(t) under T = (T*, 0) and (10, -10) N m with the lines m1 (t - t_s)."""
-    res = runs([(TABLE1[c]["T"], 200.0) for c in TABLE1])
+    res = runs([(_table1_torque(c), 200.0) for c in TABLE1_001])
     paths, nums = [], []
     for tag, r in zip("ab", res, strict=True):
         m = r["m"]
@@ -712,7 +709,7 @@ def build_fig7(out_dir, *, quick=False, progress=False) -> Item:
                             t_s=m["t_s"], m1=m1, title=(
                                 f"001 Fig. 7{tag}: T = ({T[0]:g}, {T[1]:g}) N m "
                                 f"({_motion_label(r)}); {CRAFT_TXT}"))
-        paths.append(_save(fig, out_dir, f"001_fig7{tag}.png"))
+        paths.append(save_figure(fig, out_dir, f"001_fig7{tag}.png"))
         nums += [Number(f"7{tag}/m1", f"Fig. 7{tag}: slope m1 = T1/A of the secular line",
                         m1, "rad/s^2"),
                  Number(f"7{tag}/t_s", f"Fig. 7{tag}: t_s of the secular line (Table 1)",
@@ -723,26 +720,22 @@ def build_fig7(out_dir, *, quick=False, progress=False) -> Item:
                 "m1 (t - t_s), and dE_max(t) (constant for T2 = 0).")
 
 
-@_builder
+@builder
 def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
     """001 Fig. 8: dE_max(t) for T = (10, -10) N m converging to 4.875 N m, first reached at
     51.34 s."""
-    plt = _agg()
+    plt = agg_pyplot()
     r = run(GREEN, 200.0)
     m = r["m"]
     t, dE, dinf = r["t"], r["dE"], m["dE_max_final"]
 
-    def crossing(mask):
-        j = np.where(mask)[0]
-        if not j.size:
-            return float("nan")
-        i = j[0]
-        return float(t[i] + (t[i + 1] - t[i]) * (dE[i] - dinf) / (dE[i] - dE[i + 1]))
-
     # dE_max(t) falls through the asymptote (t_down), overshoots to a minimum and comes back
-    # up to it (t_first): the paper's "reached for the first time" is the latter.
-    t_down = crossing((dE[:-1] > dinf) & (dE[1:] <= dinf))
-    t_first = crossing((dE[:-1] < dinf) & (dE[1:] >= dinf) & (t[:-1] > t_down))
+    # up to it (t_first): the paper's "reached for the first time" is the latter. Both are
+    # events of the solve (recovery.events.find_event), not of the samples.
+    traj = _trajectory(GREEN, 200.0)
+    down = next_event(CRAFT, traj, "dE_max_level", "down", p=(dinf, 0.0))
+    back = next_event(CRAFT, traj, "dE_max_level", "up", p=(dinf, 0.0), after=down)
+    t_down, t_first = float(down.t), float(back.t)
     fig, axes = plt.subplots(2, 1, figsize=(9.5, 7.4), gridspec_kw={"height_ratios": [3, 2]})
     for ax, lim in ((axes[0], None), (axes[1], (0, 80))):
         sel = slice(None) if lim is None else (t <= lim[1])
@@ -766,9 +759,9 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
     axes[0].set_title(f"001 Fig. 8: $\\Delta E_{{max}}(t)$ for T = (10, -10) N m "
                       f"({_motion_label(r)}); {CRAFT_TXT}", fontsize=10)
     fig.tight_layout()
-    path = _save(fig, out_dir, "001_fig8.png")
+    path = save_figure(fig, out_dir, "001_fig8.png")
     nums = [Number("t_first_asymptote", "first time dE_max(t) reaches dE_max(inf) (001 sec. 4)",
-                   t_first, "s", "51.34",
+                   t_first, "s", TEXT_001["t_first_asymptote"],
                    note="first return from below, after the overshoot to the minimum at "
                         "~47.3 s (E-001-F8: the curve first crosses the asymptote at t_down)"),
             Number("t_down", "first time dE_max(t) falls through dE_max(inf)", t_down, "s"),
@@ -777,54 +770,45 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
     return Item("001-fig8", "Fig. 8. Convergence of dE_max(t) to its asymptote, T = (10, -10) "
                 "N m", [path], nums,
                 "dE_max(t) over 200 s with the 200 s tail estimate of dE_max(inf), the time it "
-                "first falls through it and the time it first comes back up to it (linear "
-                "interpolation between 0.05 s samples).")
+                "first falls through it and the time it first comes back up to it (events of "
+                "the solve, recovery.events).")
 
 
 # -- Figs. 9 and 10: dE_max(inf) against the Fresnel asymptote --------------------------------
 
 
 def _sweep_curve(torques, x, *, label, kind, fixed):
+    """One torque line of Figs. 9-10: the runs of :func:`runs` against eq. (48), summarised
+    by :func:`flatspin_jax.app.studies.fresnel_curve` (as the polar-sweep study)."""
     res = runs([(T, 200.0) for T in torques])
-    num = np.array([r["m"]["dE_max_final"] for r in res])
-    spread = np.array([r["m"]["dE_max_final_spread"] for r in res])
-    names = [r["motion"] for r in res]
-    fres = np.asarray(jax.vmap(lambda T: eq.delta_E_max_asymptotic(CRAFT, OMEGA0, T))(
-        jnp.asarray(np.c_[np.asarray(torques), np.zeros(len(torques))])))
-    fast = np.array([n == "fast_recovery" for n in names])
-    both = np.isfinite(num) & np.isfinite(fres)
-    diff = np.abs(num - fres)
-    mad = float(np.mean(diff[both])) if both.any() else float("nan")
-    madf = float(np.mean(diff[both & fast])) if (both & fast).any() else float("nan")
-    return {"label": label, "kind": kind, "fixed": fixed, "x": np.asarray(x, float),
-            "dE_num": num, "dE_spread": spread, "dE_fresnel": fres, "motion_name": names,
-            "eq48_applies": fast & both, "mean_abs_diff_all": mad, "mean_abs_diff_fast": madf,
-            "n_fast": int(fast.sum()),
-            "n_slow": int(sum(n == "slow_recovery" for n in names)),
-            "n_none": int(sum(n == "no_recovery" for n in names))}
+    return fresnel_curve(
+        CRAFT, OMEGA0, jax.vmap(constant_torque)(jnp.asarray(torques, dtype=float)), x,
+        dE_num=np.array([r["m"]["dE_max_final"] for r in res]),
+        dE_spread=np.array([r["m"]["dE_max_final_spread"] for r in res]),
+        t_sep=np.array([r["m"]["t_sep"] for r in res]),
+        motion=np.array([r["code"] for r in res]), label=label, kind=kind, fixed=fixed)
 
 
 def _sweep_item(out_dir, curves, *, fig_id, title, name, tags, caption, quick):
-    result = {"inertia": np.array([200.0, 300.0, 400.0]), "spin_rpm": SPIN_RPM, "t_end": 200.0,
+    result = {"inertia": np.asarray(PAPER_INERTIA), "spin_rpm": PAPER_SPIN_RPM, "t_end": 200.0,
               "curves": curves, "paper_mean_abs_diff": dict(PAPER_MEAN_ABS_DIFF)}
     fig = plot_polar_sweep(result)
     fig.suptitle(f"001 {title.split('.')[0]}: " + r"$\Delta E_{max}(\infty)$, numerical "
                  "(200 s tail estimate) vs Fresnel asymptote eq. (48); " + CRAFT_TXT, fontsize=10)
-    path = _save(fig, out_dir, name)
+    path = save_figure(fig, out_dir, name)
     nums = []
     for c, (sub, tag) in zip(curves, tags, strict=True):
-        p = PAPER_MEAN_ABS_DIFF[c["label"]]
         nums.append(Number(f"{sub}/mean_abs_diff", f"Fig. {sub}: average |numerical - eq. 48| "
-                           f"({c['label']})", c["mean_abs_diff_all"], "N m", f"{p:.1f}",
-                           errata=tag,
+                           f"({c['label']})", c["mean_abs_diff_all"], "N m",
+                           MEAN_ABS_DIFF_001[c["label"]], errata=tag,
                            note=f"{len(c['x'])} uniform points, all recovered ones"
                                 f"{' (quick grid)' if quick else ''}; fast-only "
                                 f"{c['mean_abs_diff_fast']:.2f} N m; classes fast/slow/none "
-                                f"{c['n_fast']}/{c['n_slow']}/{c['n_none']}"))
+                                f"{c['n_fast']}/{c['n_slow']}/{c['n_no_recovery']}"))
     return Item(fig_id, title, [path], nums, caption)
 
 
-@_builder
+@builder
 def build_fig9(out_dir, *, quick=False, progress=False) -> Item:
     """001 Figs. 9a,b: dE_max(inf), numerical vs eq. 48, for T1 = 20 and 30 N m over T2."""
     t2 = np.linspace(-50.0, 0.0, 11 if quick else 51)
@@ -839,14 +823,14 @@ def build_fig9(out_dir, *, quick=False, progress=False) -> Item:
                                "asymptote eq. (48) (dashed).")
 
 
-@_builder
+@builder
 def build_fig10(out_dir, *, quick=False, progress=False) -> Item:
     """001 Figs. 10a,b: dE_max(inf), numerical vs eq. 48, for |T| = 30 and 16 N m over
     alpha in [-70, 0] deg."""
     al = np.linspace(-70.0, 0.0, 11 if quick else 71)
     curves = []
     for mag in (30.0, 16.0):
-        T = [(mag * math.cos(math.radians(a)), mag * math.sin(math.radians(a))) for a in al]
+        T = [tuple(float(v) for v in polar_torque(mag, math.radians(a))[:2]) for a in al]
         curves.append(_sweep_curve(T, al, label=f"|T|={mag:g}", kind="polar", fixed=mag))
     return _sweep_item(out_dir, curves, fig_id="001-fig10", name="001_fig10.png",
                        title="Figs. 10. Analytical and numerical dE_max(inf) under varying "

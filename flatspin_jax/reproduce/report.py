@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 __all__ = ["PAPERS", "build_items", "write_report", "run_reproduction", "errata_entries",
-           "run_item_cli"]
+           "item_id"]
 
 PAPERS = ("000", "001", "beyond")
 
@@ -32,6 +32,14 @@ def _items(paper):
     else:
         raise ValueError(f"paper must be one of {PAPERS}, got {paper!r}")
     return ITEMS
+
+
+def item_id(name: str) -> str:
+    """The id of a reproduction item as the builders spell it ('001-table1', '000-fig3')
+    from a name as a user may type it: '_' for '-' and zero-padded figure numbers
+    ('001_table1', '000_fig03') are accepted."""
+    head, sep, tail = name.strip().replace("_", "-").partition("-")
+    return head + sep + re.sub(r"^(fig)0+(?=\d)", r"\1", tail)
 
 
 def _errata_path() -> Path | None:
@@ -73,16 +81,19 @@ def _fmt(x, unit=""):
 def build_items(papers=("000", "001", "beyond"), out_dir="flatspin_reproduce", *,
                 quick: bool = False, progress: bool = True, only=None) -> list:
     """Build the items (:class:`~.common.Item`) of ``papers`` into ``out_dir``, in paper
-    order; ``only``: an optional collection of item ids."""
+    order; ``only``: an optional collection of item ids (spelled as :func:`item_id`
+    accepts)."""
     os.makedirs(out_dir, exist_ok=True)
+    if only is not None:
+        only = {item_id(name) for name in only}
     t0 = time.perf_counter()
     items = []
     for paper in papers:
-        for item_id, build in _items(paper).items():
-            if only is not None and item_id not in only:
+        for key, build in _items(paper).items():
+            if only is not None and key not in only:
                 continue
             if progress:
-                print(f"[{time.perf_counter() - t0:6.1f} s] {item_id} ...", flush=True)
+                print(f"[{time.perf_counter() - t0:6.1f} s] {key} ...", flush=True)
             item = build(out_dir, quick=quick, progress=False)
             items.append(item)
             if progress:
@@ -172,33 +183,3 @@ def _write_markdown(result, items, errata, out_dir):
             L += [f'<a id="errata-{t.lower()}"></a>', f"### {t} — {title}", "", body, ""]
     with open(os.path.join(out_dir, "report.md"), "w", encoding="utf-8") as fh:
         fh.write("\n".join(L) + "\n")
-
-
-def run_item_cli(item_id: str, argv=None) -> int:
-    """Command line of the ``experiments/repro_*.py`` scripts: build one item into ``--out``
-    (default docs/reproduce; ``--quick`` for the small grids) and print its numbers,
-    published beside computed. Exit status 1 if one is unexplained. The caller enables
-    float64 before importing flatspin_jax."""
-    import argparse
-
-    paper = item_id.split("-")[0]
-    items = _items(paper)
-    if item_id not in items:
-        raise ValueError(f"no item {item_id!r}; paper {paper} has {sorted(items)}")
-    ap = argparse.ArgumentParser(description=f"Reproduce {item_id}: its figure(s) and its "
-                                             "numbers, published vs computed.")
-    ap.add_argument("--out", default=os.path.join("docs", "reproduce"),
-                    help="output folder (default docs/reproduce)")
-    ap.add_argument("--quick", action="store_true", help="small grids and short horizons")
-    args = ap.parse_args(argv)
-    os.makedirs(args.out, exist_ok=True)
-    item = items[item_id](args.out, quick=args.quick, progress=True)
-    print(f"{item.id}: {item.title}  ({item.seconds:.1f} s)")
-    for p in item.paths:
-        print(f"  wrote {p}")
-    print(f"  {'key':<28} {'published':>10} {'computed':>14} {'unit':<10} status     errata")
-    for n in item.numbers:
-        pub = "-" if n.published is None else n.published
-        print(f"  {n.key:<28} {pub:>10} {n.computed:>14.6g} {n.unit:<10} {n.status:<10} "
-              f"{n.errata or ''}")
-    return 1 if any(n.status == "UNEXPLAINED" for n in item.numbers) else 0
