@@ -293,3 +293,82 @@ def nutated_state(inertia, H0: float, nu_deg: float, case: str) -> np.ndarray:
         0.0,
         math.sqrt((H0**2 - 2 * A * E0) / (C * (C - A))),
     ])
+
+
+# -- motion class with event location inside the steps ------------------------------------
+
+
+def _roots_sampled(ts, g, fun, direction):
+    """Roots of ``fun`` of the given direction (+1: - to +, -1: + to -) from samples g at
+    ts: a brentq per sign change between samples, and per sampled extremum that points
+    toward zero a bounded minimisation of s fun, with two brentq roots where it reaches
+    the other sign (a dip narrower than the sample spacing)."""
+    from scipy.optimize import minimize_scalar
+
+    roots = []
+    for j in range(len(ts) - 1):
+        a, b = g[j], g[j + 1]
+        if (direction > 0 and a < 0 <= b) or (direction < 0 and a > 0 >= b):
+            roots.append(brentq(fun, ts[j], ts[j + 1], xtol=1e-14, rtol=1e-15)
+                         if b != 0 else ts[j + 1])
+    for j in range(1, len(ts) - 1):
+        s = math.copysign(1.0, g[j])
+        if not (s * g[j] < s * g[j - 1] and s * g[j] <= s * g[j + 1] and s * g[j - 1] > 0
+                and s * g[j + 1] > 0):
+            continue
+        res = minimize_scalar(lambda t, s=s: s * fun(t), bounds=(ts[j - 1], ts[j + 1]),
+                              method="bounded", options={"xatol": 1e-13})
+        if s * res.fun < 0:
+            r1 = brentq(fun, ts[j - 1], res.x, xtol=1e-14, rtol=1e-15)
+            r2 = brentq(fun, res.x, ts[j + 1], xtol=1e-14, rtol=1e-15)
+            # r1 goes from sign s to -s, r2 back
+            for r, dirn in ((r1, -s), (r2, s)):
+                if dirn == direction:
+                    roots.append(r)
+    return sorted(roots)
+
+
+def reference_class(inertia, omega0, torque, *, t_end: float = 200.0, samples: int = 32,
+                    rtol: float = RTOL, atol: float = ATOL):
+    """Motion class of DESIGN.md from a DOP853 solve with its own event location.
+
+    Returns (code, t_sep, t_second_min_w1): code 0 no recovery, 1 fast, 2 slow (the
+    crossing dE_sep + to - before / after the second - to + zero of w1'). Both conditions
+    are sampled ``samples`` times per solver step on the dense output and root-found
+    (:func:`_roots_sampled`), so a sign change inside a step counts. The solve ends at
+    scipy's own (step-end) crossing event; a crossing inside an earlier step is found by
+    the sampling all the same."""
+    A, B, C = (float(v) for v in inertia)
+    T = [float(v) for v in torque] + [0.0] * (3 - len(torque))
+    args = (A, B, C, *T)
+
+    def sep_ev(t, w, *a):
+        return dE_sep((A, B, C), w)
+
+    sep_ev.terminal, sep_ev.direction = True, -1.0
+    sol = solve_ivp(euler_rhs, (0.0, t_end), np.asarray(omega0, float), method="DOP853",
+                    rtol=rtol, atol=atol, args=args, events=[sep_ev], dense_output=True)
+    if sol.status not in (0, 1):
+        raise RuntimeError(sol.message)
+    frac = np.arange(samples) / samples
+    ts = np.concatenate([(sol.t[:-1, None] + frac * np.diff(sol.t)[:, None]).ravel(),
+                         sol.t[-1:]])
+    ws = sol.sol(ts)
+    g_sep = dE_sep((A, B, C), ws.T)
+    g_w1 = euler_rhs(0.0, ws, *args)[0]
+
+    def f_sep(t):
+        return float(dE_sep((A, B, C), sol.sol(t)))
+
+    def f_w1(t):
+        return float(euler_rhs(t, sol.sol(t), *args)[0])
+
+    seps = _roots_sampled(ts, g_sep, f_sep, -1)
+    if sol.status == 1:  # the solve ends on scipy's crossing, where g is ~0 either side
+        seps.append(float(sol.t_events[0][0]))
+    mins = [t for t in _roots_sampled(ts, g_w1, f_w1, +1) if t > 0]
+    t_sep = min(seps) if seps else math.nan
+    t2 = mins[1] if len(mins) > 1 else math.nan
+    if not seps:
+        return 0, t_sep, t2
+    return (2 if (len(mins) > 1 and t2 < t_sep) else 1), t_sep, t2

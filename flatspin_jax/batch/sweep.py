@@ -91,7 +91,7 @@ from jaxtyping import ArrayLike
 
 from ..physics.body import Spacecraft
 from ..recovery.classify import MOTION_NAMES
-from .taylor import _batch_inputs, classify_batch
+from .taylor import batch_inputs, classify_batch
 
 __all__ = ["SweepResult", "run_sweep"]
 
@@ -179,7 +179,7 @@ def _check_inputs(craft, omega0, torques, t_end, chunk_size, tol, settings):
     if w0.ndim == 2 and w0.shape[1] == 3 and w0.shape[0] not in (1, T.shape[0]):
         raise ValueError(f"per-cell omega0 must have shape (N, 3) = {T.shape} like the "
                          f"torques, got {w0.shape}")
-    inertia, w0, _ = _batch_inputs(craft, w0, T)
+    inertia, w0, _ = batch_inputs(craft, w0, T)
     if not np.all(np.isfinite(w0)):
         raise ValueError(f"omega0 must be finite, got {w0}")
     if w0.ndim == 2 and not np.all(np.any(w0 != 0, axis=1)):

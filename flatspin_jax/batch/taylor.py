@@ -8,8 +8,9 @@ the craft and the state may be shared by the batch or vary per case):
 * ``t_first_min_w1``, ``t_second_min_w1`` [s] - the first two - to + sign changes of
   w1' = m1 - k1 w2 w3 (000 eq. 4a). A lane stops at its crossing, so each is NaN unless it
   occurs before ``t_sep`` (or, without a crossing, before ``t_end``);
-* ``motion`` - the codes of :mod:`flatspin_jax.recovery.classify`: no_recovery without a crossing,
-  slow_recovery if the second w1 minimum precedes it, fast_recovery otherwise.
+* ``motion`` - the codes of :mod:`flatspin_jax.recovery.classify` (its ``motion_code_of``):
+  no_recovery without a crossing, slow_recovery if the second w1 minimum precedes it,
+  fast_recovery otherwise.
 
 These are the rules of :func:`flatspin_jax.recovery.events.recovery_metrics` with
 :func:`flatspin_jax.recovery.classify.motion_code` (the diffrax reference, which stays the
@@ -43,10 +44,17 @@ refilled with waiting cases, longest expected first (:func:`_schedule`), so the 
 runs (the divergent no-recovery quadrant runs the whole horizon at growing rates) do
 not hold the other lanes idle.
 
-**Events** are detected by the sign of the condition at step ends, like the reference.
-Their times are found after the loop from the saved step (state, t, h): the step
-polynomial is recomputed and the bracketed root refined by safeguarded Newton
-(bisection fallback) to full precision; only the records that are needed are refined.
+**Events** follow the one in-step definition of :mod:`flatspin_jax.recovery.crossings`,
+as in the diffrax path: a sign change of the condition at the step ends, or a dip inside
+the step (values and rates at both ends exact from the series, the Hermite screen, then
+the value at the extremum on the step polynomial: for w1' after one Newton step from the
+Hermite estimate, for dE_sep at the estimate; with at most one extremum per step a step
+holds at most one w1 minimum). The
+class comes from :func:`flatspin_jax.recovery.classify.motion_code_of`. Event times are
+found after the loop from the saved step (state, t and the bracket, [t, t_e] or
+[t_e, t + h] for a dip): the step polynomial is recomputed and the bracketed root refined
+by safeguarded Newton (bisection fallback) to full precision; only the records that are
+needed are refined.
 
 **Devices.** On CPU one device is used by default: XLA's thread pool already runs the
 fused step on every core. With several accelerators (or ``devices=`` given) the batch
@@ -70,9 +78,10 @@ from jax import lax
 from jaxtyping import ArrayLike
 
 from ..physics.body import Spacecraft
-from ..recovery.classify import FAST_RECOVERY, NO_RECOVERY, SLOW_RECOVERY
+from ..recovery.classify import motion_code_of
+from ..recovery.crossings import dip_screen, first_root, hermite_extremum
 
-__all__ = ["TaylorResult", "classify_batch", "taylor_order"]
+__all__ = ["TaylorResult", "classify_batch", "taylor_order", "batch_inputs"]
 
 
 class TaylorResult(eqx.Module):
@@ -140,6 +149,34 @@ def _ipow(y, e):
         if e:
             base = base * base
     return r
+
+
+def _recip_any(x):
+    """1/x for any x with multiplications only (bit guess, four Newton steps: 12 % to
+    below 1e-15); 0 and |x| outside [1e-150, 1e150] are clamped (event screens only)."""
+    dt = x.dtype
+    it = _int_type(dt)
+    ax = jnp.clip(jnp.abs(x), 1e-150 if jnp.finfo(dt).bits >= 64 else 1e-30,
+                  1e150 if jnp.finfo(dt).bits >= 64 else 1e30)
+    y = lax.bitcast_convert_type(2 * _bias(dt) - lax.bitcast_convert_type(ax, it), dt)
+    for _ in range(4):
+        y = y * (2.0 - ax * y)
+    return jnp.where(x < 0, -y, y)
+
+
+def _sqrt_mul(x):
+    """sqrt(x) for x >= 0 with multiplications only: x / sqrt(x) from the bit-level
+    inverse square root guess (< 4 %) and four Newton steps (to ~1e-20); x below 1e-280
+    (1e-30 in float32) counts as 0 (event screens only)."""
+    dt = x.dtype
+    it = _int_type(dt)
+    big = jnp.finfo(dt).bits >= 64
+    xc = jnp.clip(x, 1e-280 if big else 1e-30, 1e280 if big else 1e30)
+    magic = (3 * _bias(dt)) // 2
+    y = lax.bitcast_convert_type(magic - (lax.bitcast_convert_type(xc, it) >> 1), dt)
+    for _ in range(4):
+        y = y * (1.5 - 0.5 * xc * y * y)
+    return jnp.where(x > (1e-280 if big else 1e-30), xc * y, 0.0)
 
 
 def _int_type(dtype):
@@ -211,8 +248,7 @@ def _unpack(Z, W):
 # -- the lock-step lanes -----------------------------------------------------------------
 
 
-def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters,
-               n_sub):
+def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters):
     """Integrate all cases (m1c.. of shape (Ncell,), rad/s^2) on ``lanes`` lock-step lanes.
 
     Returns per-case arrays: minima count, crossing flag, ok, steps, and the records
@@ -249,6 +285,7 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
             n_min=jnp.zeros((L,), i32), found=jnp.zeros((L,), bool),
             n_steps=jnp.zeros((L,), i32),
             r1Z=zc, r1W=zc, r1T=zr, r1L=zr, r1H=zr, r2Z=zc, r2W=zc, r2T=zr, r2L=zr, r2H=zr,
+            sH=zr,
         )
 
     def step(st):
@@ -263,25 +300,57 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
         h = jnp.where(last, t_end - t, h)
         t_new = jnp.where(last, t_end, t + h)
         n1, n2, n3 = _horner(a, h), _horner(b, h), _horner(c, h)
-        # Events of this step. The crossing: sign of dE_sep at the step ends (its
-        # derivative is -T1 (B-A)/B w1, so it is monotone unless w1 changes sign). The w1
-        # minima: w1' from the series at n_sub + 1 points, so that a short dip of w1'
-        # inside a long Taylor step (a close min/max pair of w1) is not missed.
-        down = act & (k1 * w3 * w3 - k3 * w1 * w1 > 0) & (k1 * n3 * n3 - k3 * n1 * n1 <= 0)
-        da = [(n + 1) * a[n + 1] for n in range(order)]
-        taus = [h * (j / n_sub) for j in range(n_sub + 1)]
-        d = [da[0]] + [_horner(da, tau) for tau in taus[1:]]
+        # Events of this step, by the shared in-step definition (recovery/crossings.py):
+        # a sign change of the condition at the step ends, or a dip between them that
+        # passes the Hermite screen and whose extremum, refined on the step polynomial,
+        # has the other sign. The values and rates of the conditions at both step ends
+        # come from the series exactly.
+        da = [(n + 1) * a[n + 1] for n in range(order)]  # w1' = m1 - k1 w2 w3
+        dda = [(n + 1) * da[n + 1] for n in range(order - 1)]
+        ddda = [(n + 1) * dda[n + 1] for n in range(order - 2)]
+        g_a, g_b = da[0], _horner(da, h)
+        r_a, r_b = dda[0], _horner(dda, h)
+        dip = act & dip_screen(h, g_a, g_b, r_a, r_b, _recip_any, _sqrt_mul)
+        tau, _ = hermite_extremum(h, g_a, g_b, jnp.where(dip, r_a, -1.0),
+                                  jnp.where(dip, r_b, 1.0), _recip_any, _sqrt_mul)
+        # One Newton step on w1'' from the Hermite estimate: the extremum value is flat
+        # in its position, so its error is then far below the dip depths that matter.
+        tau = jnp.clip(tau - _horner(dda, tau) * _recip_any(_horner(ddda, tau)), 0.0, h)
+        g_m = _horner(da, tau)
+        up, first = first_root(g_a, g_m, g_b, dip, "up")
+        up = act & up
+        lo_m = jnp.where(dip & ~first, t + tau, t)
+        hi_m = jnp.where(first, t + tau, t_new)
+        # The crossing: dE_sep ~ k1 w3^2 - k3 w1^2, rate 2 (k1 w3 w3' - k3 w1 w1'). It
+        # turns only where its rate T . (I/B - 1) w vanishes (w1 = 0 for T3 = 0), near the
+        # no-recovery border; its extremum is taken at the Hermite estimate (the value is
+        # second order in that position's error).
+        d3 = [(n + 1) * c[n + 1] for n in range(order)]
+        s_a = k1 * w3 * w3 - k3 * w1 * w1
+        s_b = k1 * n3 * n3 - k3 * n1 * n1
+        q_a = 2.0 * (k1 * w3 * c[1] - k3 * w1 * a[1])
+        q_b = 2.0 * (k1 * n3 * _horner(d3, h) - k3 * n1 * g_b)
+        sdip = act & dip_screen(h, s_a, s_b, q_a, q_b, _recip_any, _sqrt_mul)
+        stau, _ = hermite_extremum(h, s_a, s_b, jnp.where(sdip, q_a, -1.0),
+                                   jnp.where(sdip, q_b, 1.0), _recip_any, _sqrt_mul)
+        e1, e3 = _horner(a, stau), _horner(c, stau)
+        down, sfirst = first_root(s_a, k1 * e3 * e3 - k3 * e1 * e1, s_b, sdip, "down")
+        down = act & down
+        sHv = jnp.where(sfirst, t + stau, t_new)
+        # Everything the state update needs, out of one fused loop: used directly by
+        # the dozen selects below, the event chain (extremum, Newton step, value) would
+        # be recomputed per output (measured: 5x more multiplies in the compiled step).
+        n1, n2, n3, t_new, up, lo_m, hi_m, down, sHv, last = _fuse(
+            [n1, n2, n3, t_new, up, lo_m, hi_m, down, sHv, last])
         new = dict(st)
-        n_min = st["n_min"]
-        for j in range(n_sub):
-            up = act & (d[j] < 0) & (d[j + 1] >= 0)
-            n_min = n_min + up.astype(i32)
-            for tag, sel in (("r1", up & (n_min == 1)), ("r2", up & (n_min == 2))):
-                new[tag + "Z"] = jnp.where(sel, st["Z"], new[tag + "Z"])
-                new[tag + "W"] = jnp.where(sel, st["W"], new[tag + "W"])
-                new[tag + "L"] = jnp.where(sel, t + taus[j], new[tag + "L"])
-                new[tag + "H"] = jnp.where(sel, t + taus[j + 1], new[tag + "H"])
-                new[tag + "T"] = jnp.where(sel, t_new, new[tag + "T"])
+        n_min = st["n_min"] + up.astype(i32)
+        for tag, sel in (("r1", up & (n_min == 1)), ("r2", up & (n_min == 2))):
+            new[tag + "Z"] = jnp.where(sel, st["Z"], new[tag + "Z"])
+            new[tag + "W"] = jnp.where(sel, st["W"], new[tag + "W"])
+            new[tag + "L"] = jnp.where(sel, lo_m, new[tag + "L"])
+            new[tag + "H"] = jnp.where(sel, hi_m, new[tag + "H"])
+            new[tag + "T"] = jnp.where(sel, t_new, new[tag + "T"])
+        new["sH"] = jnp.where(down, sHv, st["sH"])
         new["n_min"] = n_min
         new["found"] = st["found"] | down
         new["n_steps"] = st["n_steps"] + act.astype(i32)
@@ -301,7 +370,7 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
         out = dict(out)
         t_stop = jnp.imag(st["W"])
         src = dict(st, ok=True, rsZ=st["Zp"], rsW=st["Wp"], rsT=t_stop,
-                   rsL=jnp.imag(st["Wp"]), rsH=t_stop)
+                   rsL=jnp.imag(st["Wp"]), rsH=st["sH"])
         for key in out:
             out[key] = out[key].at[idx].set(src[key], mode="drop")
         free = ~st["act"]
@@ -340,12 +409,10 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
     return out, it
 
 
-@partial(jax.jit, static_argnames=("order", "tol", "lanes", "refill_every", "max_iters",
-                                   "n_sub"))
-def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters,
-               n_sub):
+@partial(jax.jit, static_argnames=("order", "tol", "lanes", "refill_every", "max_iters"))
+def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters):
     out, it = _run_lanes(m1c, m2c, m3c, w0, k, t_end, order=order, tol=tol, lanes=lanes,
-                         refill_every=refill_every, max_iters=max_iters, n_sub=n_sub)
+                         refill_every=refill_every, max_iters=max_iters)
     return out, it[None]
 
 
@@ -426,7 +493,6 @@ def classify_batch(
     refill_every: int = 8,
     max_iters: int = 10_000_000,
     minima_times: bool = True,
-    event_samples: int = 8,
     schedule: str | None = "auto",
     devices=None,
 ) -> TaylorResult:
@@ -445,8 +511,7 @@ def classify_batch(
     N per device / 8, clipped to [256, 2048]) and finished lanes are refilled every
     ``refill_every`` steps; ``max_iters`` bounds the lock-step iterations per device.
     ``minima_times=False`` skips locating the w1 minima (they are then only used where
-    they decide the class). ``event_samples``: w1' is tested at this many sub-intervals
-    of each step (module docstring). ``schedule="auto"`` starts the cases expected to run
+    they decide the class). ``schedule="auto"`` starts the cases expected to run
     longest first (see :func:`_schedule`), ``None`` keeps the input order; it changes
     only the wall time, never a result. The batch splits evenly over ``devices``
     (default: all local accelerators; on CPU one device, whose thread pool already uses
@@ -456,7 +521,7 @@ def classify_batch(
     torques = np.asarray(torques, dtype=np.float64)
     if torques.ndim != 2 or torques.shape[1] != 3:
         raise ValueError(f"torques must have shape (N, 3), got {torques.shape}")
-    inertia, w0_np, n = _batch_inputs(craft, omega0, torques)
+    inertia, w0_np, n = batch_inputs(craft, omega0, torques)
     if torques.shape[0] != n:
         torques = np.broadcast_to(torques, (n, 3))
     if dtype is None:
@@ -494,8 +559,7 @@ def classify_batch(
     if lanes is None:  # measured on the 128^2 and 256^2 zone maps (2-core CPU)
         lanes = int(min(2048, max(256, 1 << max(0, (per // 8).bit_length() - 1))))
     kw = dict(order=order, tol=float(tol), lanes=int(max(1, min(lanes, per))),
-              refill_every=int(refill_every), max_iters=int(max_iters),
-              n_sub=int(event_samples))
+              refill_every=int(refill_every), max_iters=int(max_iters))
     # Queue order: expected-longest first (so no long case starts late and idles the
     # other lanes at the end), then dealt round-robin to the devices so each gets the
     # same mix. src[pos] = the case at queue position pos (padding repeats the last).
@@ -558,14 +622,16 @@ def classify_batch(
     # A minimum in the crossing step counts only if it precedes the crossing.
     t1 = np.where(found & (t1 > t_sep), nan, t1)
     t2 = np.where(found & (t2 > t_sep), nan, t2)
-    # Without minima times, a second minimum before the crossing's step still decides.
-    slow = (n_min >= 2) & ~(same2 & ~np.isfinite(t2))
-    motion = np.where(found, np.where(slow, SLOW_RECOVERY, FAST_RECOVERY), NO_RECOVERY)
+    # Without minima times, a second minimum before the crossing's step still decides:
+    # its bracket end (before the crossing's step) stands in for its time.
+    t2_rule = np.where(np.isfinite(t2), t2,
+                       np.where((n_min >= 2) & ~same2, out["r2H"], nan))
+    motion = np.asarray(motion_code_of(found, t_sep, t2_rule))
     return TaylorResult(motion=motion.astype(np.int32), t_sep=t_sep, t_first_min_w1=t1,
                         t_second_min_w1=t2, n_steps=out["n_steps"], ok=out["ok"])
 
 
-def _batch_inputs(craft, omega0, torques):
+def batch_inputs(craft, omega0, torques):
     """Validate and broadcast the batch axes of the craft, state and torques.
 
     Returns (inertia, w0, N): inertia (3,) for one craft or (N, 3) when ``craft``'s

@@ -7,6 +7,12 @@
   this is T1 > T1*, 001 sec. 3.2);
 * ``slow_recovery`` - it comes later (001 Table 2: -alpha >= 65 deg at |T| = 16 N m).
 
+Callers never re-implement it: :func:`motion_code` (a metrics record), :func:`motion_code_of`
+(its three inputs as arrays, used by the Taylor engine too), :func:`is_fast`,
+:func:`is_slow`, :func:`is_recovered`. The events it reads count also inside a solver
+step (:mod:`.crossings`); ``recovery_margins``' ``fast_margin`` is > 0 exactly where it
+says fast.
+
 The rule reproduces 001 Table 2: at |T| = 16 N m the second w1 minimum precedes the
 crossing from -alpha = 65 deg on (39.43 s < 39.91 s) and never does up to 60 deg.
 """
@@ -22,18 +28,41 @@ if TYPE_CHECKING:  # the batch engine imports this module without diffrax
     from .events import RecoveryMetrics
 
 __all__ = ["NO_RECOVERY", "FAST_RECOVERY", "SLOW_RECOVERY", "MOTION_NAMES", "motion_code",
-           "motion_name"]
+           "motion_code_of", "motion_name", "is_fast", "is_slow", "is_recovered"]
 
 NO_RECOVERY, FAST_RECOVERY, SLOW_RECOVERY = 0, 1, 2
 MOTION_NAMES = {NO_RECOVERY: "no_recovery", FAST_RECOVERY: "fast_recovery",
                 SLOW_RECOVERY: "slow_recovery"}
 
 
+def motion_code_of(recovered, t_sep, t_second_min_w1) -> Array:
+    """The rule on its three inputs (arrays of any shape, jax or numpy): ``recovered``
+    (a separatrix crossing within the horizon), ``t_sep`` [s] and ``t_second_min_w1`` [s]
+    (NaN: no second w1 minimum). Both engines call this, so the rule is written once."""
+    t2 = jnp.asarray(t_second_min_w1)
+    slow = jnp.isfinite(t2) & (t2 < jnp.asarray(t_sep))
+    return jnp.where(jnp.asarray(recovered), jnp.where(slow, SLOW_RECOVERY, FAST_RECOVERY),
+                     NO_RECOVERY).astype(jnp.int32)
+
+
 def motion_code(metrics: RecoveryMetrics) -> Array:
-    """Integer motion class (traceable, vmappable)."""
-    slow = jnp.isfinite(metrics.t_second_min_w1) & (metrics.t_second_min_w1 < metrics.t_sep)
-    return jnp.where(metrics.recovered, jnp.where(slow, SLOW_RECOVERY, FAST_RECOVERY),
-                     NO_RECOVERY)
+    """Integer motion class (traceable, vmappable) of a metrics record."""
+    return motion_code_of(metrics.recovered, metrics.t_sep, metrics.t_second_min_w1)
+
+
+def is_fast(metrics: RecoveryMetrics) -> Array:
+    """True for a fast recovery (traceable, vmappable)."""
+    return motion_code(metrics) == FAST_RECOVERY
+
+
+def is_slow(metrics: RecoveryMetrics) -> Array:
+    """True for a slow recovery (traceable, vmappable)."""
+    return motion_code(metrics) == SLOW_RECOVERY
+
+
+def is_recovered(metrics: RecoveryMetrics) -> Array:
+    """True for any recovery, fast or slow (traceable, vmappable)."""
+    return motion_code(metrics) != NO_RECOVERY
 
 
 def motion_name(metrics: RecoveryMetrics) -> str:

@@ -11,8 +11,11 @@ w3 = 0              w3                                         either (first)
 w2 = 0 after it     w2                                         either (first after w3=0)
 ==================  =========================================  ==========================
 
-How: one solve saves every accepted step; the first bracketing step of each event is found
-by a vectorised sign test on the saved states, the root by bisection on the dense
+How: one solve saves every accepted step; the conditions and their rates (from the Euler
+field) at the saved step ends select the candidate steps, by the in-step definition of
+:mod:`flatspin_jax.recovery.crossings` that the Taylor engine shares (a sign change at the
+step ends, or a dip inside one step that reaches the other sign); the first candidate
+that holds a root is found in time order and the root bisected on the dense
 interpolant. Gradients come from one Newton step written with stop-gradients,
 
     t* = sg(t_r) - g(y(sg(t_r); theta)) / sg(dg/dt),    dg/dt = grad g . f(y),
@@ -50,6 +53,7 @@ from jaxtyping import Array, ArrayLike
 
 from ..physics.body import Spacecraft, delta_E_max, delta_E_sep
 from ..physics.dynamics import euler_rates
+from .crossings import bisect_sign, crosses, dip_screen, first_root
 from .simulate import DEFAULT_OPTIONS, SolverOptions, Trajectory, dynamic_scalar, simulate
 
 __all__ = [
@@ -60,24 +64,12 @@ __all__ = [
     "EventTime",
 ]
 
-_BISECTION_ITERS = 52  # halves a step interval to below double-precision spacing
-
-
 class EventTime(eqx.Module):
     """A located event: time [s] (NaN if not found), found flag, index of its step."""
 
     t: Array
     found: Array
     index: Array
-
-
-def _crossing_mask(g: Array, direction: str) -> Array:
-    lo, hi = g[:-1], g[1:]
-    if direction == "down":  # + to -
-        return (lo > 0) & (hi <= 0)
-    if direction == "up":  # - to +
-        return (lo < 0) & (hi >= 0)
-    return ((lo > 0) & (hi <= 0)) | ((lo < 0) & (hi >= 0))
 
 
 def find_event(
@@ -91,47 +83,98 @@ def find_event(
     """First zero of ``cond(omega)`` along ``traj`` with the given sign ``direction``
     ('down' = + to -, 'up' = - to +, 'either'), optionally only in steps after
     ``after_index`` and roots after ``after_time`` [s]. Differentiable (module docstring).
+
+    Inside-step roots count (:mod:`flatspin_jax.recovery.crossings`): the candidates are
+    the steps with a sign change at their ends and the steps whose dip passes the
+    Hermite screen; a ``while_loop`` visits them in time order, refines each on the
+    dense interpolant (the extremum as the root of dg/dt, then g there) and stops at the
+    first that holds a root of ``direction``, which is then bisected. Candidates are few,
+    so the loop is short; the padded step buffer is only scanned, never bisected.
     """
-    ts, ys = traj.ts, traj.ys
+    sg = jax.lax.stop_gradient
+    ts, ys = sg(traj.ts), sg(traj.ys)
+    inertia, torque = sg(traj.inertia), sg(traj.torque)
+    n = ts.shape[0] - 1
     valid = jnp.isfinite(ts)
     safe_ys = jnp.where(valid[:, None], ys, ys[0])
+
+    def rate(y):  # dg/dt from the Euler field, not from the interpolant
+        return jax.jvp(cond, (y,), (euler_rates(inertia, torque, y),))[1]
+
+    def g_at(t):
+        return cond(sg(traj.evaluate(t)))
+
+    def rate_at(t):
+        return rate(sg(traj.evaluate(t)))
+
     g = jax.vmap(cond)(safe_ys)
-    g = jnp.where(valid, g, jnp.nan)  # NaN compares False: no crossing into padding
-    mask = _crossing_mask(g, direction)
-    idx = jnp.arange(mask.shape[0])
+    d = jax.vmap(rate)(safe_ys)
+    g = jnp.where(valid, g, jnp.nan)  # NaN compares False: no event in the padding
+    d = jnp.where(valid, d, jnp.nan)
+    safe_ts = jnp.where(valid, ts, 0.0)
+    h = safe_ts[1:] - safe_ts[:-1]
+    g_a, g_b, d_a, d_b = g[:-1], g[1:], d[:-1], d[1:]
+    cand = crosses(g_a, g_b, direction) | dip_screen(h, g_a, g_b, d_a, d_b)
+    idx = jnp.arange(n)
+    start = jnp.zeros((), idx.dtype)
     if after_index is not None:
-        mask = mask & (idx >= after_index)
+        start = jnp.maximum(start, jnp.asarray(after_index, idx.dtype))
+    t_after = None
     if after_time is not None:
-        mask = mask & (ts[1:] > after_time)
-    found = jnp.any(mask)
-    i = jnp.argmax(mask)
-    t_lo = jax.lax.stop_gradient(ts[i])
-    t_hi = jax.lax.stop_gradient(jnp.where(found, ts[i + 1], ts[i]))
-    if after_time is not None:
-        t_lo = jnp.maximum(t_lo, jax.lax.stop_gradient(jnp.where(found, after_time, t_lo)))
-    g_lo = jax.lax.stop_gradient(cond(traj.evaluate(t_lo)))
+        t_after = sg(jnp.asarray(after_time, ts.dtype))
+        after_ok = valid[1:] & (ts[1:] > t_after)
+        # The step holding after_time is cut there: its ends say nothing about its
+        # remaining part, so it is always a candidate.
+        first_after = jnp.argmax(after_ok & (idx >= start))
+        cand = cand | ((idx == first_after) & jnp.any(after_ok))
+        cand = cand & after_ok
+    cand = cand & (idx >= start) & valid[1:]
 
-    def bisect(_, bracket):
-        a, b, ga = bracket
-        m = 0.5 * (a + b)
-        gm = cond(traj.evaluate(m))
-        same = jnp.sign(gm) == jnp.sign(ga)
-        return jnp.where(same, m, a), jnp.where(same, b, m), jnp.where(same, gm, ga)
+    def visit(i):
+        """Refine candidate step i: (found, lo, hi, g(lo)) of its first wanted root."""
+        a, b = ts[i], ts[i + 1]
+        ga, gb, da, db = g[i], g[i + 1], d[i], d[i + 1]
+        if t_after is not None:
+            cut = t_after > a
+            a = jnp.where(cut, t_after, a)
+            ga = jnp.where(cut, g_at(a), ga)
+            da = jnp.where(cut, rate_at(a), da)
+        split = (da * db < 0) & (b > a)
+        t_m = bisect_sign(rate_at, a, b, da)
+        t_m = jnp.where(split, t_m, b)
+        g_m = g_at(t_m)
+        found, in_first = first_root(ga, g_m, gb, split, direction)
+        lo = jnp.where(split & ~in_first, t_m, a)
+        hi = jnp.where(in_first, t_m, b)
+        g_lo = jnp.where(split & ~in_first, g_m, ga)
+        return found, lo, hi, g_lo
 
-    a, b, _ = jax.lax.fori_loop(
-        0, _BISECTION_ITERS, bisect, (t_lo, t_hi, g_lo)
-    )
-    t_root = jax.lax.stop_gradient(0.5 * (a + b))
+    zero = jnp.zeros((), ts.dtype)
+
+    def loop_cond(state):
+        return ~state[1]
+
+    def loop_body(state):
+        i0, _, _, _, _, _, _ = state
+        pending = cand & (idx >= i0)
+        anyc = jnp.any(pending)
+        i = jnp.argmax(pending)
+        found, lo, hi, g_lo = visit(i)
+        found = found & anyc
+        return (i + 1, ~anyc | found, found, lo, hi, g_lo, i)
+
+    init = (start, jnp.asarray(False), jnp.asarray(False), zero, zero, zero,
+            jnp.zeros((), idx.dtype))
+    _, _, found, lo, hi, g_lo, i = jax.lax.while_loop(loop_cond, loop_body, init)
+    lo = jnp.where(found, lo, zero)
+    hi = jnp.where(found, hi, zero)
+    t_root = bisect_sign(g_at, lo, hi, g_lo)
 
     # Newton step with stop-gradients: value t_root, derivative by the implicit function
     # theorem. dg/dt uses the exact vector field, not the interpolant.
     y_root = traj.evaluate(t_root)
-    y_sg = jax.lax.stop_gradient(y_root)
-    f = euler_rates(
-        jax.lax.stop_gradient(traj.inertia), jax.lax.stop_gradient(traj.torque), y_sg
-    )
-    _, dgdt = jax.jvp(cond, (y_sg,), (f,))
-    dgdt = jax.lax.stop_gradient(dgdt)
+    y_sg = sg(y_root)
+    dgdt = sg(rate(y_sg))
     usable = found & (dgdt != 0)
     safe_dgdt = jnp.where(usable, dgdt, 1.0)
     t_star = t_root - jnp.where(usable, cond(y_root) / safe_dgdt, 0.0)
