@@ -14,6 +14,12 @@ Subcommands
 ``zones``     the zone map of 001 Fig. 2 over a (T1, T2) grid, or the zones of listed torques
 
 Bad input exits with status 2 and one line on stderr naming the bad value.
+
+Compilation cache: the command keeps JAX's persistent compilation cache in
+``$XDG_CACHE_HOME/flatspin_jax`` (default ``~/.cache/flatspin_jax``), so a second run
+loads the compiled solvers instead of compiling them again (``flatspin design``: minutes
+cold, seconds warm). ``--no-cache`` or ``FLATSPIN_NO_CACHE=1`` turns it off; delete the
+folder to clear it. The library itself changes no JAX setting; only this command does.
 """
 
 from __future__ import annotations
@@ -66,6 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="flatspin", description=__doc__.split("\n\n")[0],
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="store_true", help="print the version and exit")
+    parser.add_argument("--no-cache", action="store_true",
+                        help="do not use the persistent compilation cache (also: "
+                             "FLATSPIN_NO_CACHE=1); default folder $XDG_CACHE_HOME/"
+                             "flatspin_jax or ~/.cache/flatspin_jax")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
     p = sub.add_parser("critical", help="critical torque T1* on the minor axis (paper 000)")
@@ -178,11 +188,29 @@ def build_parser() -> argparse.ArgumentParser:
 # -- shared set-up -----------------------------------------------------------------------
 
 
-def _setup_jax():
-    # The CLI owns its process, so it may choose the precision: float64 to match the papers.
+def cache_dir() -> str:
+    """The per-user folder of the persistent compilation cache (module docstring)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "flatspin_jax")
+
+
+def _setup_jax(use_cache: bool = True):
+    # The CLI owns its process, so it may choose the precision (float64 to match the
+    # papers) and keep compiled programs on disk: most of a run's time is compilation.
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    if use_cache and os.environ.get("FLATSPIN_NO_CACHE", "") not in ("1", "true", "yes"):
+        try:
+            path = cache_dir()
+            os.makedirs(path, exist_ok=True)
+        except OSError:  # a read-only home: run without the cache
+            return
+        jax.config.update("jax_compilation_cache_dir", path)
+        # Cache every entry: the small ones (jitted helpers, a few ms each to compile)
+        # add up over a run, and loading them is faster than compiling them again.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 
 def _craft_and_state(args):
@@ -718,7 +746,7 @@ def main(argv=None) -> int:
         if args.command is None:
             raise CLIError("choose a subcommand: design, reproduce, critical, simulate, "
                            "zones, optimize, sensitivity or demo (see flatspin -h)")
-        _setup_jax()
+        _setup_jax(use_cache=not args.no_cache)
         return {"critical": cmd_critical, "simulate": cmd_simulate, "demo": cmd_demo,
                 "optimize": cmd_optimize, "sensitivity": cmd_sensitivity,
                 "zones": cmd_zones, "design": cmd_design,

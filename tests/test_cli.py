@@ -1,6 +1,7 @@
 """The flatspin command: JSON keys and values, summaries, figures, and bad input."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -168,3 +169,20 @@ def test_reproduce_cli_unknown_item_exits_2(tmp_path, capsys):
     assert main(["reproduce", "--paper", "beyond", "--only", "no-such-item", "--out",
                  str(tmp_path)]) == 2
     assert "no item named" in capsys.readouterr().err
+
+
+def test_compilation_cache_folder_and_opt_out(tmp_path):
+    # The CLI (not the library) turns on JAX's persistent cache in $XDG_CACHE_HOME/
+    # flatspin_jax; --no-cache and FLATSPIN_NO_CACHE=1 leave the folder untouched.
+    def run_critical(home, *extra, env_extra=None):
+        env = {k: v for k, v in os.environ.items() if k != "FLATSPIN_NO_CACHE"}
+        env.update({"XDG_CACHE_HOME": str(home), **(env_extra or {})})
+        proc = subprocess.run([sys.executable, "-m", "flatspin_jax.cli", *extra, "critical",
+                               "--json"], capture_output=True, text=True, timeout=300, env=env)
+        assert proc.returncode == 0, proc.stderr
+        folder = home / "flatspin_jax"
+        return sorted(p.name for p in folder.iterdir()) if folder.exists() else []
+
+    assert run_critical(tmp_path / "on")  # entries written
+    assert run_critical(tmp_path / "flag", "--no-cache") == []
+    assert run_critical(tmp_path / "env", env_extra={"FLATSPIN_NO_CACHE": "1"}) == []

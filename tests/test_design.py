@@ -1,4 +1,4 @@
-"""Design search (issue 4, first step): the residual optimum at |T| = 16 N m."""
+"""Design search: the residual optimum at |T| = 16 N m."""
 
 import math
 
@@ -54,10 +54,10 @@ def test_residual_search_rejects_bad_magnitude(paper_craft):
 
 
 def test_forward_mode_gradient_of_the_searches_matches_central_differences(paper_craft):
-    # The thruster, burn, Pareto and robust searches take their gradient through
-    # _adam.forward_grad (forward mode through the solve); check it against central
-    # differences of the plain (reverse-mode options) metric.
-    from flatspin_jax.design._adam import FORWARD, forward_grad
+    # The direction searches take their gradient through adam.forward_grad (forward mode
+    # through the solve); check it against central differences of the plain (reverse-mode
+    # options) metric.
+    from flatspin_jax.design.adam import FORWARD, forward_grad
 
     w0 = fs.flat_spin(spin_rpm=5.0)
 
@@ -72,3 +72,32 @@ def test_forward_mode_gradient_of_the_searches_matches_central_differences(paper
     fd = [(float(f(jnp.array([48.0, 3.0]) + h * e)) - float(f(jnp.array([48.0, 3.0]) - h * e)))
           / (2 * h) for e in np.eye(2)]
     np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-4)
+
+
+def test_a_second_search_compiles_nothing(paper_craft, result):
+    # The loss is a module-level function with its data as arguments and the evaluator is
+    # one padded kernel, so a second residual search of the same shapes (other starts,
+    # other step budget: data, not static) neither traces the Adam step again nor
+    # compiles anything: the fixture's search already compiled every program it needs.
+    from jax import monitoring
+
+    from flatspin_jax.design.adam import step_traces
+    from flatspin_jax.design.residual import polar_loss
+
+    traces = step_traces(polar_loss)
+    assert traces >= 1
+    compiles = []
+
+    def listen(event, secs, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(kw.get("fun_name"))
+
+    monitoring.register_event_duration_secs_listener(listen)
+    try:
+        again = residual_search(paper_craft, fs.flat_spin(spin_rpm=5.0), 16.0,
+                                starts_deg=(41.0, 48.0, 55.0, 59.0), max_steps=3)
+    finally:
+        monitoring.unregister_event_duration_listener(listen)
+    assert again.steps == 3
+    assert step_traces(polar_loss) == traces
+    assert compiles == []

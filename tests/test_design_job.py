@@ -1,4 +1,4 @@
-"""`flatspin design`, the main job (issue 4): a reduced run (few starts and steps, small
+"""`flatspin design`, the main job: a reduced run (few starts and steps, small
 landscape, two robustness samples, no Pareto front) through the CLI, checked against what
 numpy and the definitions give independently: T = r x F d, |d| = 1 inside the mounting
 cone, the propellant F t_off / (Isp g0), the JSON keys the README documents; bad configs

@@ -1,4 +1,4 @@
-"""Min-torque search (issue 4): the smallest |T| with a fast recovery, checked against a
+"""Min-torque search: the smallest |T| with a fast recovery, checked against a
 fine (|T|, alpha) scan with the project's own classifier (taylor.classify_batch, the rule
 of classify.py) and the diffrax metrics."""
 

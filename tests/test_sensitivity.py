@@ -1,4 +1,4 @@
-"""Sensitivity table (issue 4, item 5): T1* derivatives against implicit differentiation of
+"""Sensitivity table: T1* derivatives against implicit differentiation of
 000 eqs. 26-27 written out here and against finite differences; exact scaling laws;
 t_sep and dE_max(inf) derivatives against central differences at T = (10, -10, 0) N m.
 Thruster table: F, tilt and lever-arm derivatives against central differences of

@@ -5,16 +5,21 @@ Steps (each reported, each with its figure or table):
 
 1. the critical torque T1* on the minor axis (000 eqs. 25-27), for scale;
 2. the recommended thruster direction: least residual dE_max(inf) with a fast recovery
-   over the mounting cone (design.thruster), and its recovery timeline (events.py);
+   over the mounting cone (design.thruster), and its recovery timeline (events.py) from
+   the search's own solve of its answer;
 3. the burn for that direction: the earliest cut-off after which the free motion keeps
    its nutation <= nu_max (design.burn), with the propellant it costs; beside it the
    direction that needs the least propellant;
 4. robustness: the recommended direction under inertia uncertainty and an unknown initial
-   nutation phase (design.robust), beside the robust optimum and the cross-losses;
+   nutation phase, beside the robust optimum and the cross-losses (design.robust's one
+   robust search);
 5. the largest normalised sensitivities (sensitivity.py);
 6. the Pareto front |T| vs dE_max(inf) and t_sep (design.pareto) with this thruster marked.
 
-Figures go to the output folder; :func:`run_design` returns a JSON-ready dict.
+Figures go to the output folder; :func:`run_design` returns a JSON-ready dict. Every
+batch of recoveries goes through the one evaluator (recovery.evaluate), so the job
+compiles each kind of solve once; results pass from step to step instead of being solved
+again.
 """
 
 from __future__ import annotations
@@ -134,14 +139,12 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     import matplotlib.pyplot as plt
 
     from ..analytic.minor_axis import critical_torque
-    from ..design.burn import burn_metrics, burn_search, burn_trajectory
+    from ..design.burn import burn_search, burn_trajectory, evaluate_burns
     from ..design.sensitivity import thruster_sensitivity_table, top_sensitivities
     from ..design.thruster import cone_landscape, thruster_search
     from ..physics.body import Spacecraft, coast_nutation_angle
     from ..physics.states import flat_spin
     from ..physics.torque import Thruster
-    from ..recovery.classify import motion_name
-    from ..recovery.events import recovery_metrics
     from . import plots
 
     log = _Log(progress)
@@ -169,14 +172,14 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
                            n_starts=cfg.search_starts, max_steps=cfg.search_steps,
                            tol_deg=cfg.search_tol_deg)
     T = jnp.asarray(best.torque)
-    m = recovery_metrics(craft, omega0, T, t_end=cfg.t_end_s)
+    m = best.evaluation.metrics  # the search's own solve of its answer
     rec = {
         "tilt_deg": list(best.tilt_deg), "direction": list(best.direction),
         "position_m": list(best.position), "torque": list(best.torque),
         "torque_magnitude": _f(jnp.linalg.norm(T)),
         "alpha_deg": _f(jnp.degrees(jnp.arctan2(T[1], T[0]))),
         "elevation_deg": _f(jnp.degrees(jnp.arctan2(T[2], jnp.hypot(T[0], T[1])))),
-        "motion": motion_name(m), "dE_max_final": _f(m.dE_max_final),
+        "motion": best.motion, "dE_max_final": _f(m.dE_max_final),
         "events": {k: _f(getattr(m, k)) for k in
                    ("t_first_min_w1", "w1_first_min", "t_sep", "w1_at_sep", "t_w3_zero",
                     "t_w2_zero", "t_s")},
@@ -187,7 +190,8 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
         f"dE_max(inf) = {rec['dE_max_final']:.4f} N m, t_sep = {rec['events']['t_sep']:.2f} s")
 
     # 3. its burn, and the least-propellant direction.
-    bm = burn_metrics(craft, omega0, T, nu_max=nu_max, t_end=cfg.t_end_s)
+    bm = evaluate_burns(craft, omega0, np.asarray(best.torque), nu_max=nu_max,
+                        t_end=cfg.t_end_s)
     found = bool(bm.found)
     t_off = float(bm.t_off) if found else None
     rec["burn"] = {
@@ -246,7 +250,10 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
         from ..design.pareto import pareto_front
 
         log("Pareto front |T| vs dE_max(inf) and t_sep ...")
-        pf = pareto_front(craft, omega0, t_end=cfg.t_end_s, progress=progress)
+        # One start per magnitude and objective (the best grid local minimum): on the
+        # paper craft the front is the same as with three (every dE_max(inf), t_sep and
+        # alpha equal to the printed 5 digits, measured) at a third of the Adam lanes.
+        pf = pareto_front(craft, omega0, t_end=cfg.t_end_s, progress=progress, max_starts=1)
         report["pareto"] = pf.to_json()
         fig = plots.plot_pareto(pf, mark={"magnitude": rec["torque_magnitude"],
                                           "dE_max_final": rec["dE_max_final"],
@@ -267,21 +274,15 @@ def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
     possible), and among those directions the least expected dE_max(inf) (mean over the
     samples).
 
-    The robust tilt: the in-cone points of a coarse grid are judged in one vmapped batch
-    (every sample of every point), then the best feasible point is polished by a compass
-    search (the 8 neighbours at a step that halves from 2 deg to 0.02 deg, one batch per
-    round, feasible improvements only). Derivative-free on purpose: the all-samples-fast
-    constraint has no smooth margin per sample that is cheap enough here, and the objective
-    has kinks where a sample changes class.
+    The search is the package's one robust search, :func:`design.robust.robust_thruster`
+    (a coarse grid over the cone judged in one evaluator batch, then a compass search
+    from its best point; derivative-free, see :func:`design.robust.robust_compass`).
     """
-    import jax
     import jax.numpy as jnp
 
-    from ..design.robust import robust_objective, uncertainty_samples
-    from ..design.thruster import cone_grid
+    from ..design.robust import robust_thruster, uncertainty_samples
     from ..physics.states import flat_spin
-    from ..recovery.classify import motion_name
-    from ..recovery.events import recovery_metrics
+    from ..recovery.classify import MOTION_NAMES
 
     log(f"robustness: {cfg.robust_samples} samples, inertia +-{100 * cfg.robust_spread:g} %, "
         f"nutation {cfg.robust_nutation_deg:g} deg at random phase ...")
@@ -290,62 +291,23 @@ def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
                                   nutation_deg=cfg.robust_nutation_deg, seed=cfg.seed, H0=H0)
     if cfg.spin_rpm < 0:  # the samples nutate about +z; mirror them for a spin about -z
         samples = samples._replace(omega0=samples.omega0 * np.array([1.0, 1.0, -1.0]))
-    cone = math.degrees(float(thruster.cone_half_angle))
-
-    def torque_of(tilt_deg):
-        return thruster.torque(jnp.deg2rad(tilt_deg))
-
-    @jax.jit
-    def judge(tilts_deg):
-        def one(t):
-            v = robust_objective(samples, torque_of, t, mode="expected", t_end=cfg.t_end_s)
-            return v.objective, jnp.max(v.dE), v.fast_all, jnp.mean(v.code == 1)
-        return jax.vmap(one)(tilts_deg)
-
-    def evaluate(tilts):
-        e, w, f, frac = (np.asarray(v) for v in judge(jnp.asarray(tilts, dtype=float)))
-        return e, w, f, frac
-
-    rec_tilt = np.asarray(best.tilt_deg, float)
-    e, w, f, frac = evaluate(rec_tilt[None])
-    nominal_design = {"tilt_deg": rec_tilt.tolist(), "dE_nominal": best.dE_max_final,
-                      "dE_expected": float(e[0]), "dE_worst": float(w[0]),
-                      "fast_fraction": float(frac[0])}
-    grid = cone_grid(cone, 9)
-    e, w, f, frac = evaluate(grid)
-    best_frac = max(float(np.max(np.where(np.isfinite(e), frac, 0.0))),
-                    nominal_design["fast_fraction"])
-    ok = (frac >= best_frac - 1e-9) & np.isfinite(e)
+    res = robust_thruster(craft, omega0, thruster, samples, best.tilt_deg, t_end=cfg.t_end_s)
+    rp = res["recommended"]
+    nominal_design = {"tilt_deg": list(map(float, rp.x)), "dE_nominal": best.dE_max_final,
+                      "dE_expected": float(np.mean(rp.dE)),
+                      "dE_worst": float(np.max(rp.dE)),
+                      "fast_fraction": float(rp.fraction)}
+    best_frac = res["best_fraction"]
     robust = None
-    if best_frac > 0 and ok.any():
-        i = int(np.argmin(np.where(ok, e, np.inf)))
-        x, fx = grid[i].copy(), float(e[i])
-        if (nominal_design["fast_fraction"] >= best_frac - 1e-9
-                and nominal_design["dE_expected"] < fx):
-            x, fx = rec_tilt.copy(), nominal_design["dE_expected"]
-        step = 2.0
-        dirs = np.array([[1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [1, -1], [-1, 1], [-1, -1]],
-                        float)
-        while step >= 0.02:
-            cand = x + step * dirs
-            r = np.hypot(cand[:, 0], cand[:, 1])
-            cand = np.where((r > cone)[:, None], cand * (cone / np.maximum(r, 1e-300))[:, None],
-                            cand)
-            ce, cw, cf, cfrac = evaluate(cand)
-            good = (cfrac >= best_frac - 1e-9) & np.isfinite(ce) & (ce < fx)
-            if good.any():
-                j = int(np.argmin(np.where(good, ce, np.inf)))
-                x, fx = cand[j], float(ce[j])
-            else:
-                step /= 2
-        e, w, f, frac = evaluate(x[None])
-        m = recovery_metrics(craft, omega0, torque_of(jnp.asarray(x)), t_end=cfg.t_end_s)
-        robust = {"tilt_deg": x.tolist(), "direction": _vec(thruster.direction(
-                      jnp.deg2rad(jnp.asarray(x)))),
-                  "torque": _vec(torque_of(jnp.asarray(x))),
-                  "dE_nominal": _f(m.dE_max_final), "motion_nominal": motion_name(m),
-                  "dE_expected": float(e[0]), "dE_worst": float(w[0]),
-                  "fast_fraction": float(frac[0])}
+    if res["robust"] is not None:
+        pt, nom = res["robust"], res["nominal"]
+        x = jnp.asarray(pt.x)
+        robust = {"tilt_deg": pt.x.tolist(),
+                  "direction": _vec(thruster.direction(jnp.deg2rad(x))),
+                  "torque": _vec(nom.torque),
+                  "dE_nominal": _f(nom.dE_max_final), "motion_nominal": MOTION_NAMES[int(nom.code)],
+                  "dE_expected": float(np.mean(pt.dE)), "dE_worst": float(np.max(pt.dE)),
+                  "fast_fraction": float(pt.fraction)}
     out = {"samples": {k: v for k, v in samples.describe().items() if k != "phase_deg"},
            "best_fast_fraction": best_frac,
            "recommended_under_uncertainty": nominal_design, "robust_optimum": robust}

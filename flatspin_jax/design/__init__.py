@@ -1,6 +1,7 @@
 """Design searches: the torque or thruster that recovers fast with the least residual.
 
-One module per search (issue 4):
+One module per search, all on the one batch evaluator
+(:mod:`flatspin_jax.recovery.evaluate`):
 
 * :mod:`.margins` - smooth fast-recovery margins, the constraints;
 * :mod:`.residual` - least dE_max(inf) at a given |T| (direction alpha);
@@ -10,13 +11,16 @@ One module per search (issue 4):
   position on a face) for the least dE_max(inf);
 * :mod:`.burn` - finite burns: cut-off time, final nutation, least propellant;
 * :mod:`.robust` - expected and worst case over inertia uncertainty and nutation phase;
-* :mod:`._adam` - the projected, batched, jitted Adam loop the searches share.
+* :mod:`.sensitivity` - normalised elasticities of the metrics;
+* :mod:`.adam` - the projected, batched, jitted Adam loop the searches share (compiled
+  once per loss function).
 """
 
 from ..recovery.margins import RecoveryMargins as RecoveryMargins
 from ..recovery.margins import recovery_margins as recovery_margins
-from ._adam import AdamRun as AdamRun
-from ._adam import projected_adam as projected_adam
+from .adam import AdamOptions as AdamOptions
+from .adam import AdamRun as AdamRun
+from .adam import projected_adam as projected_adam
 from .burn import BurnMetrics as BurnMetrics
 from .burn import BurnResult as BurnResult
 from .burn import burn_metrics as burn_metrics

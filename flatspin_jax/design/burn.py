@@ -26,7 +26,8 @@ mounting cone (and optionally the offset on a face). t_off(tilt) is piecewise sm
 jumps (an earlier oscillation of sin^2 nu dipping under sin^2 nu_max moves the first root
 by about a nutation period), so gradients only see the current piece: a vmapped grid over
 the cone first, then projected Adam from the best few grid points that keeps the best
-point seen and backtracks over jumps (:func:`_guarded_adam`; measured: plain Adam's
+point seen and backtracks over jumps (the guarded variant of
+:func:`~.adam.projected_adam`, ``AdamOptions(jump=...)``; measured: plain Adam's
 momentum carried the best start over a jump, from t_off = 44.7 s to 104 s), and the best
 of all (never worse than the best grid point).
 """
@@ -40,16 +41,26 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from ..physics.body import Spacecraft, coast_nutation_angle, delta_E_max, delta_E_sep, h_squared
 from ..physics.torque import G0, Face, Thruster
+from ..recovery.evaluate import EVALUATION_OPTIONS, as_inertia, map_padded
 from ..recovery.events import find_event
 from ..recovery.simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
-from ._adam import FORWARD, forward_grad
-from .thruster import Placement, check_count, check_inputs, cone_deg, cone_grid, pick_starts
+from .adam import FORWARD, AdamOptions, forward_grad, projected_adam
+from .thruster import (
+    Placement,
+    check_count,
+    check_inputs,
+    cone_deg,
+    cone_grid,
+    pick_starts,
+    placement_torques,
+    project_placement,
+)
 
-__all__ = ["BurnMetrics", "burn_metrics", "burn_trajectory", "BurnResult", "burn_search"]
+__all__ = ["BurnMetrics", "burn_metrics", "evaluate_burns", "burn_trajectory", "BurnResult",
+           "burn_search", "burn_loss"]
 
 
 class BurnMetrics(eqx.Module):
@@ -199,85 +210,54 @@ class BurnResult(NamedTuple):
 
 
 @eqx.filter_jit
+def _burn_kernel(batch, nu_max, t_end, options):
+    def one(inertia, omega0, torque):
+        craft = Spacecraft(inertia[0], inertia[1], inertia[2])
+        return _burn_metrics(craft, omega0, torque, nu_max, t_end, options)
+
+    return jax.vmap(one)(*batch)
+
+
+def evaluate_burns(craft, omega0, torque, *, nu_max, t_end=200.0, options=None) -> BurnMetrics:
+    """:func:`burn_metrics` of a batch: ``craft`` a :class:`Spacecraft` or inertias
+    (..., 3) [kg m^2], ``omega0`` (..., 3) [rad/s], ``torque`` (..., 3) [N m], broadcast
+    to one batch; padded and chunked like the recovery evaluator
+    (:func:`~flatspin_jax.recovery.evaluate.map_padded`: one compilation per bucket for
+    every batch, craft, nu_max [rad] and t_end [s]). Returns numpy leaves of the batch
+    shape."""
+    _check_nu_max(nu_max)
+    f = jnp.result_type(float)
+    cols = [as_inertia(craft).astype(f), np.asarray(omega0, f), np.asarray(torque, f)]
+    shape = np.broadcast_shapes(*(v.shape[:-1] for v in cols))
+    n = int(np.prod(shape))
+    cols = tuple(np.broadcast_to(v, shape + (3,)).reshape(n, 3) for v in cols)
+    opts = EVALUATION_OPTIONS if options is None else options
+    out = map_padded(_burn_kernel, cols, dynamic_scalar(nu_max), dynamic_scalar(t_end), opts)
+    return jax.tree.map(lambda v: v.reshape(shape + v.shape[1:]), out)
+
+
 def _evaluate(craft, omega0, placement, xs, nu_max, t_end):
-    def one(x):
-        T = placement.torque(x)
-        return burn_metrics(craft, omega0, T, nu_max=nu_max, t_end=t_end), T
-
-    return jax.vmap(one)(xs)
+    """Burn metrics and torques at the search vectors xs (N, p)."""
+    T = placement_torques(placement, xs)
+    return evaluate_burns(craft, omega0, T, nu_max=nu_max, t_end=t_end), T
 
 
-def _evaluate_padded(craft, omega0, placement, xs, nu_max, t_end, size):
-    """Batch evaluation padded to ``size`` rows, so that every call reuses one compile."""
-    xs = np.asarray(xs, float)
-    pad = np.concatenate([xs, np.repeat(xs[:1], max(size - len(xs), 0), axis=0)])
-    met, T = _evaluate(craft, omega0, placement, jnp.asarray(pad), dynamic_scalar(nu_max),
-                       dynamic_scalar(t_end))
-    out = {k: np.asarray(getattr(met, k))[: len(xs)] for k in
-           ("t_off", "nu_final", "sep_margin", "t_sep", "w1_at_off")}
-    out["torque"] = np.asarray(T)[: len(xs)]
-    return out
+@forward_grad
+def burn_loss(x, lane, data):
+    """t_off / t_ref of one lane (propellant up to a constant factor), x the search
+    vector; ``data`` = {"inertia" [kg m^2], "omega0" [rad/s], "nu_max" [rad], "t_end" [s],
+    "placement", "t_ref" [s]}. Module level with its data as arguments: a second search
+    reuses the compiled Adam step."""
+    del lane
+    i = data["inertia"]
+    m = _burn_metrics(Spacecraft(i[0], i[1], i[2]), data["omega0"],
+                      data["placement"].torque(x), data["nu_max"], data["t_end"], FORWARD)
+    return m.t_off / data["t_ref"]
 
 
-class _Run(NamedTuple):
-    x: np.ndarray  # best point seen per start
-    value: np.ndarray
-    converged: bool
-    steps: int
-
-
-def _guarded_adam(loss, x0, project, *, learning_rate, max_steps, tol, progress,
-                  decay=0.96, jump=0.02):
-    """Projected Adam for a piecewise smooth loss with jumps, all starts in one jitted
-    batch. Unlike ``_adam.projected_adam`` it keeps the best point seen per start and
-    backtracks over jumps: a step whose loss exceeds the best by more than the relative
-    ``jump`` (a smooth step changes it far less) goes back to the best point with the
-    moments reset and half the step size. Converged: every start moved less than ``tol``
-    in one step (or its step size fell below ``tol``), or ``max_steps``."""
-    opt = optax.adam(optax.exponential_decay(learning_rate, transition_steps=1,
-                                             decay_rate=decay, end_value=1e-3))
-    x = jax.vmap(project)(jnp.asarray(x0, dtype=jnp.result_type(float)))
-    state = jax.vmap(opt.init)(x)
-    n_lanes = x.shape[0]
-
-    @eqx.filter_jit
-    def step(x, state, scale, best_x, best_v):
-        val, g = jax.vmap(jax.value_and_grad(lambda xi: loss(xi, None)))(x)
-        bad = ~(jnp.isfinite(val) & jnp.all(jnp.isfinite(g), axis=1))
-        val = jnp.where(bad, jnp.inf, val)
-        better = val < best_v
-        best_x = jnp.where(better[:, None], x, best_x)
-        best_v = jnp.where(better, val, best_v)
-        jumped = bad | (val > best_v * (1 + jump))
-        upd, new_state = jax.vmap(opt.update)(jnp.where(bad[:, None], 0.0, g), state)
-        x_new = jax.vmap(project)(x + scale[:, None] * upd)
-        # A jump: back to the best point with fresh Adam moments (state[0]; its count
-        # restarts the bias correction), the decay schedule (state[1]) runs on, half step.
-        fresh = jax.vmap(opt.init)(x)[0]
-        adam = jax.tree.map(
-            lambda f, s: jnp.where(jumped.reshape((-1,) + (1,) * (s.ndim - 1)), f, s),
-            fresh, new_state[0])
-        new_state = (adam, *new_state[1:])
-        x_new = jnp.where(jumped[:, None], best_x, x_new)
-        scale = jnp.where(jumped, 0.5 * scale, scale)
-        return x_new, new_state, scale, best_x, best_v, val
-
-    scale = jnp.ones(n_lanes)
-    best_x, best_v = x, jnp.full(n_lanes, jnp.inf)
-    converged, n = False, 0
-    for n in range(1, max_steps + 1):
-        x_new, state, scale, best_x, best_v, val = step(x, state, scale, best_x, best_v)
-        moved = np.max(np.abs(np.asarray(x_new - x)), axis=1)
-        x = x_new
-        if progress and (n % 10 == 0 or n == 1):
-            print(f"  step {n:4d}: x = {np.round(np.asarray(x), 4).tolist()} (deg), "
-                  f"loss = {np.round(np.asarray(val), 5).tolist()}", flush=True)
-        lr = learning_rate * max(decay ** n, 1e-3) * np.asarray(scale)
-        if np.all((moved < tol) | (lr < tol)):
-            converged = True
-            break
-    # best_x holds evaluated points only (the last, unevaluated move is < tol anyway).
-    return _Run(x=np.asarray(best_x), value=np.asarray(best_v), converged=converged, steps=n)
+#: The relative rise of t_off that the guarded Adam treats as a jump onto another piece
+#: (a smooth step of at most 1 deg changes t_off by well under 2 %).
+_JUMP = 0.02
 
 
 def burn_search(
@@ -318,8 +298,8 @@ def burn_search(
     c = cone_deg(thruster)
     pts = cone_grid(c, n_grid)
     xs = place.x_of(pts, place.start_uv)
-    grid = _evaluate_padded(craft, w0, place, xs, nu_max, t_end, len(xs))
-    t_grid = np.where(np.isfinite(grid["t_off"]), grid["t_off"], np.inf)
+    grid, T_grid = _evaluate(craft, w0, place, xs, nu_max, t_end)
+    t_grid = np.where(np.isfinite(grid.t_off), grid.t_off, np.inf)
     if not np.any(np.isfinite(t_grid)):
         raise ValueError(f"no tilt on the grid over the {c:g} deg cone reaches a coast "
                          f"nutation of {nu_max_deg:g} deg within t_end = {t_end:g} s; "
@@ -327,43 +307,40 @@ def burn_search(
     ig = int(np.argmin(t_grid))
     starts = pick_starts(pts, t_grid, n_starts, 2 * c / (n_grid - 1))
     x0 = xs[starts]
-    t_ref = float(t_grid[ig])
-
-    # t_off / t_ref: propellant up to a constant factor; forward-mode gradient (2-4
-    # parameters, _adam.forward_grad).
-    @forward_grad
-    def loss(x, _lane):
-        return burn_metrics(craft, w0, place.torque(x), nu_max=nu_max, t_end=t_end,
-                            options=FORWARD).t_off / t_ref
-
-    run = _guarded_adam(loss, x0, place.project, learning_rate=learning_rate,
-                        max_steps=max_steps, tol=tol_deg, progress=progress)
-    fin = _evaluate_padded(craft, w0, place, run.x, nu_max, t_end, len(xs))
-    t_fin = np.where(np.isfinite(fin["t_off"]), fin["t_off"], np.inf)
+    f = jnp.result_type(float)
+    data = {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": w0,
+            "nu_max": jnp.asarray(nu_max, f), "t_end": jnp.asarray(t_end, f),
+            "placement": place, "t_ref": jnp.asarray(t_grid[ig], f)}
+    run = projected_adam(burn_loss, x0, project_placement, None, data,
+                         options=AdamOptions(learning_rate=learning_rate, max_steps=max_steps,
+                                             tol=tol_deg, jump=_JUMP),
+                         progress=progress, label="x", unit="(deg)")
+    fin, T_fin = _evaluate(craft, w0, place, run.x, nu_max, t_end)
+    t_fin = np.where(np.isfinite(fin.t_off), fin.t_off, np.inf)
     j = int(np.argmin(t_fin))
     if t_fin[j] <= t_grid[ig]:
-        x_best, rec = run.x[j], {k: v[j] for k, v in fin.items()}
+        x_best, rec, T_best = run.x[j], jax.tree.map(lambda v: v[j], fin), T_fin[j]
     else:  # a jump took every start to a worse piece: keep the grid point
-        x_best, rec = xs[ig], {k: v[ig] for k, v in grid.items()}
+        x_best, rec, T_best = xs[ig], jax.tree.map(lambda v: v[ig], grid), T_grid[ig]
     xb = jnp.asarray(x_best)
     uv = place.uv(xb)
-    t_off = float(rec["t_off"])
+    t_off = float(rec.t_off)
     return BurnResult(
         tilt_deg=(float(x_best[0]), float(x_best[1])),
         direction=tuple(float(v) for v in thruster.direction(jnp.deg2rad(xb[:2]))),
         position=tuple(float(v) for v in place.position(xb)),
-        torque=tuple(float(v) for v in rec["torque"]),
+        torque=tuple(float(v) for v in T_best),
         t_off=t_off,
         propellant_kg=float(thruster.force) * t_off / (float(thruster.isp) * G0),
-        nu_final_deg=math.degrees(float(rec["nu_final"])),
-        sep_margin=float(rec["sep_margin"]),
-        t_sep=float(rec["t_sep"]),
-        spin_rate_x_rpm=float(rec["w1_at_off"]) * 60.0 / (2.0 * math.pi),
+        nu_final_deg=math.degrees(float(rec.nu_final)),
+        sep_margin=float(rec.sep_margin),
+        t_sep=float(rec.t_sep),
+        spin_rate_x_rpm=float(rec.w1_at_off) * 60.0 / (2.0 * math.pi),
         converged=bool(run.converged),
         steps=int(run.steps),
         starts_deg=[(float(x[0]), float(x[1])) for x in x0],
         finals_deg=[(float(x[0]), float(x[1])) for x in run.x],
-        finals_t_off=[float(v) for v in fin["t_off"]],
+        finals_t_off=[float(v) for v in fin.t_off],
         uv_m=None if uv is None else (float(uv[0]), float(uv[1])),
         grid_best_t_off=float(t_grid[ig]),
         nu_max_deg=float(nu_max_deg),

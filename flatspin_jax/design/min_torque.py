@@ -5,14 +5,13 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..physics.body import Spacecraft
-from ..physics.torque import polar_torque
-from ..recovery.classify import motion_code
-from ..recovery.margins import recovery_margins
+from ..recovery.classify import MOTION_NAMES
+from ..recovery.evaluate import evaluate
+from .residual import polar_torques
 
 __all__ = ["MinTorqueResult", "min_torque_search"]
 
@@ -61,8 +60,8 @@ def min_torque_search(
 
     * inner: h(|T|) by a vmapped grid of ``n_alpha`` directions over ``alpha_range_deg``
       (the default covers the 4th quadrant, T1 > 0 > T2, where 001 sec. 3.4 places fast
-      recoveries below T1*), then golden-section refinement of the best grid point's
-      neighbours until the alpha bracket is < ``alpha_tol_deg``;
+      recoveries below T1*), then a batched zoom (7 points, bracket / 3 per round) on the
+      best grid point's neighbours until the alpha bracket is < ``alpha_tol_deg``;
     * outer: a sign-changing bracket [|T|_lo, |T|_hi] (default [0.25, 1.05] T1*, with
       T1* from 000 eqs. 25-27: h(1.05 T1*) > 0 on the T1 axis), narrowed by the Illinois
       variant of regula falsi on h (bisection while h is NaN, i.e. no recovery at any
@@ -88,40 +87,35 @@ def min_torque_search(
     m_lo, m_hi = (float(v) for v in magnitude_bracket)
     if not 0 < m_lo < m_hi:
         raise ValueError(f"magnitude_bracket must satisfy 0 < lo < hi, got {magnitude_bracket!r}")
-    grid = jnp.asarray(np.linspace(lo_a, hi_a, n_alpha))
+    grid = np.linspace(lo_a, hi_a, n_alpha)
     step = (hi_a - lo_a) / (n_alpha - 1)
 
-    def margin(mag, a_deg):
-        return recovery_margins(craft, w0, polar_torque(mag, jnp.deg2rad(a_deg)),
-                                t_end=t_end).fast_margin
-
-    grid_margins = jax.jit(jax.vmap(margin, in_axes=(None, 0)))
-    one_margin = jax.jit(margin)
-
-    def finite(v):
-        return v if math.isfinite(v) else -math.inf
+    def margins(mag, alphas):
+        """fast_margin [rad/s^2] at |T| = mag and each alpha [deg] (NaN -> -inf)."""
+        ev = evaluate(craft, w0, polar_torques(mag, np.asarray(alphas, float)), t_end=t_end,
+                      margins=True)
+        return np.where(np.isfinite(ev.fast_margin), ev.fast_margin, -np.inf)
 
     def h(mag):
         """max over alpha of the margin at |T| = mag: (value, maximiser [deg])."""
-        gm = np.asarray(grid_margins(jnp.asarray(mag), grid))
-        gm = np.where(np.isfinite(gm), gm, -np.inf)
+        gm = margins(mag, grid)
         i = int(np.argmax(gm))
         if not np.isfinite(gm[i]):
             return -math.inf, float(grid[i])
+        # Zoom on the best grid point's neighbours: 7 points per round (one batch of the
+        # evaluator), the bracket shrunk 3-fold around the best until it is below
+        # alpha_tol_deg (as exact as a golden-section search on the unimodal margin, in
+        # 8 batched rounds instead of about 17 serial evaluations).
+        best = (float(gm[i]), float(grid[i]))
         a, b = max(float(grid[i]) - step, lo_a), min(float(grid[i]) + step, hi_a)
-        r = (math.sqrt(5.0) - 1.0) / 2.0
-        x1, x2 = b - r * (b - a), a + r * (b - a)
-        f1, f2 = finite(float(one_margin(mag, x1))), finite(float(one_margin(mag, x2)))
         while b - a > alpha_tol_deg:
-            if f1 >= f2:
-                b, x2, f2 = x2, x1, f1
-                x1 = b - r * (b - a)
-                f1 = finite(float(one_margin(mag, x1)))
-            else:
-                a, x1, f1 = x1, x2, f2
-                x2 = a + r * (b - a)
-                f2 = finite(float(one_margin(mag, x2)))
-        best = max((f1, x1), (f2, x2), (float(gm[i]), float(grid[i])))
+            pts = np.linspace(a, b, 7)
+            v = margins(mag, pts)
+            j = int(np.argmax(v))
+            if v[j] >= best[0]:
+                best = (float(v[j]), float(pts[j]))
+            half = (b - a) / 6.0
+            a, b = max(best[1] - half, lo_a), min(best[1] + half, hi_a)
         return best
 
     h_hi, a_hi = h(m_hi)
@@ -155,17 +149,15 @@ def min_torque_search(
     else:
         converged = m_hi - m_lo < tol
 
-    T = polar_torque(m_hi, jnp.deg2rad(a_hi))
-    met = recovery_margins(craft, w0, T, t_end=t_end)
-    code = int(motion_code(met.metrics))
+    met = evaluate(craft, w0, polar_torques(m_hi, a_hi), t_end=t_end, margins=True)
     return MinTorqueResult(
         magnitude=float(m_hi),
         alpha_deg=float(a_hi),
-        torque=tuple(float(t) for t in T),
-        t_sep=float(met.metrics.t_sep),
-        motion={0: "no_recovery", 1: "fast_recovery", 2: "slow_recovery"}[code],
+        torque=tuple(float(t) for t in met.torque),
+        t_sep=float(met.t_sep),
+        motion=MOTION_NAMES[int(met.code)],
         fast_margin=float(met.fast_margin),
-        dE_max_final=float(met.metrics.dE_max_final),
+        dE_max_final=float(met.dE_max_final),
         bracket=(float(m_lo), float(m_hi)),
         converged=converged,
         iterations=n,

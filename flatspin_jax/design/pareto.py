@@ -13,20 +13,19 @@ to be minimised (:func:`non_dominated`).
 
 Method (:func:`pareto_front`):
 
-1. *Fast set.* One vmapped batch classifies an ``n_alpha`` grid of directions at every
+1. *Fast set.* One batch of the evaluator classifies an ``n_alpha`` grid of directions at every
    magnitude; the fast set of each magnitude is a union of grid intervals, whose ends are
    then refined by bisection on the classification between the last fast and the first
    non-fast grid point (all ends of all magnitudes in one batch per bisection step) to
-   ``boundary_tol_deg`` (fast: classify.py's rule and a positive smooth margin, see
-   :func:`polar_metrics`). A magnitude without a fast grid direction is flagged
-   (``feasible`` False) and left out of the fronts.
+   ``boundary_tol_deg`` (fast: classify.py's motion code). A magnitude without a fast
+   grid direction is flagged (``feasible`` False) and left out of the fronts.
 2. *Starts.* In every fast interval, the grid's local minima of the objective (at most
    ``max_starts`` per magnitude, best first): dE_max(inf) is multimodal in alpha (its
    Fresnel-like oscillation, 001 sec. 5: at 24 N m local minima near -69 and -76 deg).
 3. *Search.* All starts of all magnitudes and of both objectives are the lanes of ONE
-   batched projected-Adam run (``_adam.py``; one compilation of the step, about 25 s on a
-   loaded 2-core machine with the forward-mode gradient of :func:`forward_grad`, instead of
-   one per objective): lane data are the lane's |T|, its
+   batched projected-Adam run (``adam.py``) on the residual search's loss
+   (:func:`~.residual.polar_loss`, forward-mode gradient), so the residual search and the
+   front share one compilation of the step: lane data are the lane's |T|, its
    interval (the box) and its objective; projection is clipping onto the box, so every
    iterate stays in the fast set.
 4. *Pick.* Per magnitude the best fast point among the final points and the grid points
@@ -36,9 +35,6 @@ Convergence: the run has converged when every lane moves less than ``tol_deg`` i
 within ``max_steps`` (measured: 43-45 steps at the defaults); lanes at a box end (optimum
 on the fast boundary) converge by the
 projection. The accuracy of an interval end is 2 ``boundary_tol_deg`` (0.02 deg).
-
-Shared with :mod:`.robust`: the padded batch evaluator :func:`polar_metrics` and the
-fast-interval helpers.
 """
 
 from __future__ import annotations
@@ -46,38 +42,19 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..physics.body import Spacecraft
 from ..physics.torque import polar_torque
-from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, SLOW_RECOVERY, motion_code
-from ..recovery.events import recovery_metrics
-from ..recovery.margins import recovery_margins
-from ._adam import FORWARD, forward_grad, projected_adam
+from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES
+from ..recovery.evaluate import evaluate
+from .adam import AdamOptions, clip_to_box, projected_adam
+from .residual import polar_data, polar_loss, polar_torques, runs
 
-__all__ = ["ParetoResult", "pareto_front", "non_dominated", "polar_metrics", "forward_grad"]
+__all__ = ["ParetoResult", "pareto_front", "non_dominated", "polar_metrics"]
 
-# -- shared batch helpers ------------------------------------------------------------------
-
-
-@eqx.filter_jit
-def _metrics_kernel(inertia, omega0, mags, alpha_deg, t_end):
-    def one(i, w, m, a):
-        craft = Spacecraft(i[0], i[1], i[2])
-        mg = recovery_margins(craft, w, polar_torque(m, jnp.deg2rad(a)), t_end=t_end)
-        r = mg.metrics
-        code = motion_code(r)
-        # Fast only where the smooth margin agrees (module docstring of polar_metrics).
-        code = jnp.where((code == FAST_RECOVERY) & ~(mg.fast_margin > 0), SLOW_RECOVERY, code)
-        return r.dE_max_final, r.t_sep, code
-
-    return jax.vmap(one)(inertia, omega0, mags, alpha_deg)
-
-
-_CHUNK = 32  # lanes per kernel call: every batch is cut or padded to it, one compile
+# -- batch helpers -----------------------------------------------------------------------
 
 
 def polar_metrics(inertia, omega0, magnitude, alpha_deg, *, t_end=200.0):
@@ -86,56 +63,10 @@ def polar_metrics(inertia, omega0, magnitude, alpha_deg, *, t_end=200.0):
     Each argument broadcasts to a common batch: ``inertia`` (..., 3) [kg m^2] (A, B, C),
     ``omega0`` (..., 3) [rad/s], ``magnitude`` [N m] and ``alpha_deg`` [deg] of the
     equatorial torque T = |T| (cos alpha, sin alpha, 0). Returns numpy arrays of the batch
-    shape.
-
-    The code is classify.py's, except that a fast recovery must also have a positive
-    smooth margin (:func:`~.margins.recovery_margins`): near the fast/slow boundary the
-    second w1 minimum is a dip of w1' below zero too shallow for the saved-step sign test
-    to see every time, so the rule alone flips irregularly over a band of directions
-    (measured at 13.5 N m: fast and slow points interleaved over -alpha = 52.65-52.79 deg,
-    where fast_margin is already -1e-4 to -2e-4 rad/s^2). The margin is continuous, so
-    the fast set and its refined ends are reproducible. It is stricter than the rule
-    where w1 passes a maximum before the crossing but its next minimum comes after it
-    (measured at 32.44 N m, alpha = -82.8 to -80.7 deg: margin -0.04 to -0.01 rad/s^2,
-    the rule says fast): the searches treat such directions as not fast.
-
-    One jitted, vmapped kernel of a fixed batch of 32 lanes (longer batches run in chunks,
-    shorter ones are padded), so that batches of any size share one compilation (about
-    15 s on a loaded 2-core machine; 32 lanes then take about 0.3-0.5 s).
+    shape, from the one batch evaluator (:func:`~flatspin_jax.recovery.evaluate.evaluate`).
     """
-    f = jnp.result_type(float)
-    inertia = np.asarray(inertia, dtype=f)
-    omega0 = np.asarray(omega0, dtype=f)
-    mags = np.asarray(magnitude, dtype=f)
-    alpha = np.asarray(alpha_deg, dtype=f)
-    shape = np.broadcast_shapes(inertia.shape[:-1], omega0.shape[:-1], mags.shape, alpha.shape)
-    n = int(np.prod(shape))
-    cols = [np.broadcast_to(inertia, shape + (3,)).reshape(n, 3),
-            np.broadcast_to(omega0, shape + (3,)).reshape(n, 3),
-            np.broadcast_to(mags, shape).reshape(n),
-            np.broadcast_to(alpha, shape).reshape(n)]
-    pad = -n % _CHUNK
-    # Padding repeats the first lane: a valid recovery, discarded below.
-    cols = [np.concatenate([c, np.repeat(c[:1], pad, axis=0)]) for c in cols]
-    t = jnp.asarray(t_end, dtype=f)
-    out = [_metrics_kernel(*(jnp.asarray(c[s:s + _CHUNK]) for c in cols), t)
-           for s in range(0, n + pad, _CHUNK)]
-    return tuple(np.concatenate([np.asarray(o[j]) for o in out])[:n].reshape(shape)
-                 for j in range(3))
-
-
-
-
-def _runs(mask) -> list[tuple[int, int]]:
-    """Index pairs (first, last) of the runs of True in a 1-D boolean array."""
-    out, start = [], None
-    for i, v in enumerate(mask):
-        if v and start is None:
-            start = i
-        if start is not None and (not v or i == len(mask) - 1):
-            out.append((start, i if v else i - 1))
-            start = None
-    return out
+    ev = evaluate(inertia, omega0, polar_torques(magnitude, alpha_deg), t_end=t_end)
+    return ev.dE_max_final, ev.t_sep, ev.code
 
 
 def _refine_ends(is_fast, inside, outside, tol):
@@ -164,7 +95,7 @@ def _fast_boxes(grid, fast, is_fast, tol):
     rows, ins, outs, where = [], [], [], []
     for r in range(fast.shape[0]):
         rows.append([])
-        for i0, i1 in _runs(fast[r]):
+        for i0, i1 in runs(fast[r]):
             rows[r].append([grid[i0], grid[i1], i0, i1])
             # An end inside the grid has a non-fast neighbour to bisect toward.
             for side, i, j in ((0, i0, i0 - 1), (1, i1, i1 + 1)):
@@ -365,24 +296,18 @@ def pareto_front(
     converged, steps = True, 0
     if x0:
         f = jnp.result_type(float)
-        lanes = (jnp.asarray(lane_mag, f), jnp.asarray(lane_lo, f), jnp.asarray(lane_hi, f),
-                 jnp.asarray(lane_obj, f))
-
-        @forward_grad
-        def loss(x, lane):
-            r = recovery_metrics(craft, w0, polar_torque(lane[0], jnp.deg2rad(x[0])),
-                                 t_end=t_end, options=FORWARD)
-            return jnp.where(lane[3] == 0, r.dE_max_final, r.t_sep)
-
+        lanes = {"magnitude": jnp.asarray(lane_mag, f), "lo": jnp.asarray(lane_lo, f),
+                 "hi": jnp.asarray(lane_hi, f), "objective": jnp.asarray(lane_obj, f)}
         if progress:
             print(f"  {len(x0)} lanes ({lane_obj.count(0)} dE_max(inf), {lane_obj.count(1)} "
                   f"t_sep) over {int(feasible.sum())} magnitudes", flush=True)
         # 3. one batched projected-Adam run over all lanes of both objectives (Adam scales
         # each lane's step by its own gradient statistics, so the objectives' units do not
-        # mix; one run means one compilation of the step).
-        run = projected_adam(loss, x0, lambda x, lane: jnp.clip(x, lane[1], lane[2]), lanes,
-                             learning_rate=learning_rate, decay=decay, max_steps=max_steps,
-                             tol=tol_deg, progress=progress, label="alpha", unit="deg")
+        # mix); the loss is the residual search's, so both share one compiled step.
+        run = projected_adam(polar_loss, x0, clip_to_box, lanes, polar_data(craft, w0, t_end),
+                             options=AdamOptions(learning_rate=learning_rate, decay=decay,
+                                                 max_steps=max_steps, tol=tol_deg),
+                             progress=progress, label="alpha", unit="deg")
         converged, steps = run.converged, run.steps
         xf = run.x[:, 0]
         f_dE, f_t, f_code = metrics(np.asarray(lane_mag), xf)

@@ -1,7 +1,7 @@
 """Design searches with optax: the torque direction that recovers fast with the least
 residual dE_max(inf).
 
-First search (issue 4, "residual"): at a given |T| [N m] in the equatorial plane, the angle
+The residual search: at a given |T| [N m] in the equatorial plane, the angle
 alpha of T = |T| (cos alpha, sin alpha, 0) (001 Table 2 convention, alpha < 0 toward -y)
 minimising dE_max(inf) subject to a *fast* recovery (classify.py).
 
@@ -10,9 +10,9 @@ Method. The fast-recovery set in alpha is found first by classifying a grid of d
 interval it lies in, so the constraint is enforced by projection and the search never
 leaves the fast zone (where, at 16 N m, the slow zone beyond -alpha ~ 62 deg has lower but
 useless residuals, 001 Table 2 row 70). Then projected Adam on -alpha [deg], multi-start
-batched with vmap, the whole step (loss, gradient, update, projection) jitted, with an
-exponentially decaying step size (``_adam.py``). Convergence: every start moves less
-than ``tol_deg`` in one step, or ``max_steps``.
+batched with vmap, the whole step (loss, forward-mode gradient, update, projection)
+jitted, with an exponentially decaying step size (``adam.py``). Convergence: every start
+moves less than ``tol_deg`` in one step, or ``max_steps``.
 """
 
 from __future__ import annotations
@@ -20,17 +20,17 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..physics.body import Spacecraft
 from ..physics.torque import polar_torque
-from ..recovery.classify import FAST_RECOVERY, motion_code
+from ..recovery.evaluate import as_inertia, evaluate
 from ..recovery.events import recovery_metrics
-from ._adam import projected_adam
+from .adam import FORWARD, AdamOptions, clip_to_box, forward_grad, projected_adam
 
-__all__ = ["ResidualResult", "fast_intervals", "residual_search"]
+__all__ = ["ResidualResult", "fast_intervals", "residual_search", "polar_loss", "polar_data",
+           "polar_torques", "runs"]
 
 
 class ResidualResult(NamedTuple):
@@ -49,29 +49,56 @@ class ResidualResult(NamedTuple):
     fast_intervals_deg: list[tuple[float, float]]
 
 
-def _torque(magnitude, neg_alpha_deg):
-    return polar_torque(magnitude, -jnp.deg2rad(neg_alpha_deg))
+def polar_torques(magnitude, alpha_deg) -> np.ndarray:
+    """T = |T| (cos alpha, sin alpha, 0) [N m] for broadcast ``magnitude`` [N m] and
+    ``alpha_deg`` [deg] (001 Table 2 convention), numpy (..., 3)."""
+    m, a = np.broadcast_arrays(np.asarray(magnitude, float), np.radians(alpha_deg))
+    return np.stack([m * np.cos(a), m * np.sin(a), np.zeros_like(m)], axis=-1)
 
 
-def fast_intervals(craft, omega0, magnitude, *, lo_deg=0.0, hi_deg=90.0, n=91, t_end=200.0):
-    """Intervals of -alpha [deg] in [lo, hi] whose grid points all recover fast, at |T| =
-    ``magnitude`` [N m]. Interval ends are grid points (resolution (hi - lo)/(n - 1))."""
-    grid = np.linspace(lo_deg, hi_deg, n)
+@forward_grad
+def polar_loss(x, lane, data):
+    """Objective of one equatorial-direction lane: x = (alpha,) [deg] of T = |T| (cos
+    alpha, sin alpha, 0); ``lane`` = {"magnitude" [N m], "objective" (0: dE_max(inf)
+    [N m], 1: t_sep [s]), "lo", "hi" (its box, deg)}; ``data`` = {"inertia" (3,)
+    [kg m^2], "omega0" (3,) [rad/s], "t_end" [s]}. Module level with its data as
+    arguments, so every direction search (residual, Pareto) shares one compiled Adam
+    step; forward-mode gradient (:func:`~.adam.forward_grad`)."""
+    i = data["inertia"]
+    r = recovery_metrics(Spacecraft(i[0], i[1], i[2]), data["omega0"],
+                         polar_torque(lane["magnitude"], jnp.deg2rad(x[0])),
+                         t_end=data["t_end"], options=FORWARD)
+    return jnp.where(lane["objective"] == 0, r.dE_max_final, r.t_sep)
 
-    @jax.jit
-    def classes(a):
-        return jax.vmap(lambda x: motion_code(
-            recovery_metrics(craft, omega0, _torque(magnitude, x), t_end=t_end)))(a)
 
-    fast = np.asarray(classes(jnp.asarray(grid))) == FAST_RECOVERY
+def polar_data(craft, omega0, t_end) -> dict:
+    """The shared ``data`` of :func:`polar_loss`."""
+    f = jnp.result_type(float)
+    return {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": jnp.asarray(omega0, f),
+            "t_end": jnp.asarray(t_end, f)}
+
+
+def runs(mask) -> list[tuple[int, int]]:
+    """Index pairs (first, last) of the runs of True in a 1-D boolean array."""
     out, start = [], None
-    for i, f in enumerate(fast):
-        if f and start is None:
-            start = grid[i]
-        if start is not None and (not f or i == n - 1):
-            out.append((float(start), float(grid[i] if f else grid[i - 1])))
+    for i, v in enumerate(mask):
+        if v and start is None:
+            start = i
+        if start is not None and (not v or i == len(mask) - 1):
+            out.append((start, i if v else i - 1))
             start = None
     return out
+
+
+def fast_intervals(craft, omega0, magnitude, *, lo_deg=0.0, hi_deg=90.0, n=91, t_end=200.0,
+                   evaluation=None):
+    """Intervals of -alpha [deg] in [lo, hi] whose grid points all recover fast
+    (classify.py), at |T| = ``magnitude`` [N m]. Interval ends are grid points (resolution
+    (hi - lo)/(n - 1)). ``evaluation``: a precomputed :func:`evaluate` of the grid."""
+    grid = np.linspace(lo_deg, hi_deg, n)
+    ev = evaluation if evaluation is not None else evaluate(
+        craft, omega0, polar_torques(magnitude, -grid), t_end=t_end)
+    return [(float(grid[a]), float(grid[b])) for a, b in runs(ev.fast)]
 
 
 def residual_search(
@@ -95,46 +122,39 @@ def residual_search(
     if not intervals:
         raise ValueError(f"no fast-recovery direction at |T| = {magnitude} N m")
 
-    # Each start goes to the fast interval nearest to it; the interval is its box.
+    # Each start goes to the fast interval nearest to it; the interval is its box. The
+    # search runs on the signed alpha = -(-alpha) (Adam is equivariant under the sign
+    # flip, so the iterates are those of a search on -alpha, mirrored).
     lo, hi, x0 = [], [], []
     for s in starts_deg:
         a, b = min(intervals, key=lambda ab: 0.0 if ab[0] <= s <= ab[1] else
                    min(abs(s - ab[0]), abs(s - ab[1])))
-        lo.append([a])
-        hi.append([b])
-        x0.append([min(max(s, a), b)])
-    boxes = (jnp.asarray(lo, dtype=jnp.result_type(float)),
-             jnp.asarray(hi, dtype=jnp.result_type(float)))
+        lo.append([-b])
+        hi.append([-a])
+        x0.append([-min(max(s, a), b)])
+    f = jnp.result_type(float)
+    k = len(x0)
+    lanes = {"magnitude": jnp.full((k,), float(magnitude), f), "objective": jnp.zeros((k,), f),
+             "lo": jnp.asarray(lo, f), "hi": jnp.asarray(hi, f)}
+    run = projected_adam(polar_loss, x0, clip_to_box, lanes, polar_data(craft, omega0, t_end),
+                         options=AdamOptions(learning_rate=learning_rate, decay=decay,
+                                             max_steps=max_steps, tol=tol_deg),
+                         progress=progress, label="alpha", unit="deg")
+    x = -run.x[:, 0]  # -alpha [deg]
 
-    def loss(a, _box):
-        return recovery_metrics(craft, omega0, _torque(magnitude, a[0]),
-                                t_end=t_end).dE_max_final
-
-    run = projected_adam(loss, x0, lambda a, box: jnp.clip(a, box[0], box[1]), boxes,
-                         learning_rate=learning_rate, decay=decay, max_steps=max_steps,
-                         tol=tol_deg, progress=progress, label="-alpha", unit="deg")
-    converged, n = run.converged, run.steps
-    x = jnp.asarray(run.x[:, 0])
-
-    final = jax.vmap(lambda a: recovery_metrics(craft, omega0, _torque(magnitude, a),
-                                                t_end=t_end))(x)
-    codes = np.asarray(motion_code(final))
-    dE = np.where(codes == FAST_RECOVERY, np.asarray(final.dE_max_final), np.inf)
+    final = evaluate(craft, omega0, polar_torques(magnitude, -x), t_end=t_end)
+    dE = np.where(final.fast, final.dE_max_final, np.inf)
     best = int(np.argmin(dE))
-    a_best = float(x[best])
-    T = _torque(magnitude, a_best)
     return ResidualResult(
-        alpha_deg=-a_best,
-        torque=tuple(float(t) for t in T),
+        alpha_deg=-float(x[best]),
+        torque=tuple(float(t) for t in final.torque[best]),
         dE_max_final=float(dE[best]),
         t_sep=float(final.t_sep[best]),
-        motion="fast_recovery" if codes[best] == FAST_RECOVERY else "other",
-        converged=converged,
-        steps=n,
+        motion="fast_recovery" if final.fast[best] else "other",
+        converged=run.converged,
+        steps=run.steps,
         starts_deg=[float(s) for s in starts_deg],
-        finals_deg=[float(v) for v in np.asarray(x)],
-        finals_dE=[float(v) for v in np.asarray(final.dE_max_final)],
+        finals_deg=[float(v) for v in x],
+        finals_dE=[float(v) for v in final.dE_max_final],
         fast_intervals_deg=intervals,
     )
-
-

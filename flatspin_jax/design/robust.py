@@ -9,29 +9,18 @@ judged over samples of both (:func:`uncertainty_samples`):
 * ``mode="worst"``: the largest dE_max(inf) over the samples;
 
 subject to a fast recovery (classify.py) in EVERY sample (and, by default, for the
-nominal craft too). :func:`robust_objective` is the
-core, for any parameter vector x and torque map T = ``torque_of(x)`` (e.g. a thruster
-tilt); :func:`robust_search` applies it to the equatorial direction alpha [deg] of
-T = |T| (cos alpha, sin alpha, 0) (001 Table 2 convention, alpha < 0 toward -y) and
-compares the robust optimum with the nominal one (:class:`RobustResult`).
+nominal craft too). :func:`robust_objective` is the objective as a traceable function,
+for any parameter vector x and torque map T = ``torque_of(x)``.
 
-"Fast" is classify.py's rule confirmed by a positive smooth margin
-(:func:`~.pareto.polar_metrics`), which keeps the feasible sets reproducible.
-
-Method of :func:`robust_search` (as :mod:`.pareto`): a grid of ``n_alpha`` directions is
-classified for the nominal craft and every sample in one batch; the nominal fast set and
-the robust feasible set (fast in all samples) are unions of grid intervals, their ends
-refined by bisection to ``boundary_tol_deg``; starts are the grid local minima of each
-objective in its set. Nominal and robust lanes then share ONE batched projected-Adam run
-(``_adam.py``; one compilation), every lane evaluating the nominal craft and all samples
-(vmapped inside the loss) and weighting them: the nominal lanes take the nominal value,
-the robust lanes the mean or max over the samples; projection clips onto each lane's
-interval. Gradients are forward mode (:func:`~.pareto.forward_grad`). Convergence: every
-lane moves less than ``tol_deg`` in one step, or ``max_steps``. The max of
-``mode="worst"`` has kinks where the worst sample changes, and the worst-case optimum
-often sits on one, where Adam's decaying steps stop short; so the best point of each search
-is polished by a derivative-free zoom (a bracket of 7 points shrunk 3-fold per round to
-``boundary_tol_deg``, feasible improvements only).
+The one robust search is :func:`robust_compass`: K searches side by side, each first
+maximising the fraction of its required conditions with a fast recovery, then minimising
+its objective, by a derivative-free compass search whose candidates of every round are
+judged in one batch of the evaluator (:mod:`flatspin_jax.recovery.evaluate`). Two
+parameterisations use it: :func:`robust_thruster` (the thruster tilt in the mounting
+cone: the design job's robust tilt) and :func:`robust_search` (the equatorial direction
+alpha [deg] of T = |T| (cos alpha, sin alpha, 0), 001 Table 2 convention, alpha < 0
+toward -y, beside the nominal optimum, :class:`RobustResult`). Each starts from the best
+point of a grid (the basin of the optimum: dE_max(inf) oscillates in alpha, 001 sec. 5).
 """
 
 from __future__ import annotations
@@ -45,15 +34,15 @@ import numpy as np
 
 from ..physics.body import Spacecraft, h_squared
 from ..physics.states import nutated_state
-from ..physics.torque import polar_torque
 from ..physics.units import rpm_to_rad_s
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, motion_code
+from ..recovery.evaluate import as_inertia, evaluate
 from ..recovery.events import recovery_metrics
-from ._adam import projected_adam
-from .pareto import FORWARD, _fast_boxes, _local_minima_starts, forward_grad, polar_metrics
+from .residual import polar_torques, runs
 
 __all__ = ["UncertaintySamples", "uncertainty_samples", "RobustValue", "robust_objective",
-           "RobustDesign", "RobustResult", "robust_search"]
+           "RobustDesign", "RobustResult", "RobustPoint", "judge", "robust_compass",
+           "robust_search", "robust_thruster"]
 
 _MODES = ("expected", "worst")
 
@@ -236,6 +225,89 @@ class RobustResult(NamedTuple):
     steps: int
 
 
+class RobustPoint(NamedTuple):
+    """One point of :func:`robust_compass`: ``x`` (p,), the fraction of the required
+    conditions that recover fast (``fraction``), the objective [N m] (mean or max of
+    dE_max(inf) over the weighted conditions; inf where a weighted condition does not
+    recover), ``dE`` (conditions,), ``fast`` (conditions,) and the motion ``code``
+    (conditions,) there."""
+
+    x: np.ndarray
+    fraction: float
+    objective: float
+    dE: np.ndarray
+    fast: np.ndarray
+    code: np.ndarray
+
+
+def judge(conditions, torques, weights, required, worst):
+    """Score the torques (N, 3) [N m] under ``conditions`` = (inertia (c, 3) [kg m^2],
+    omega0 (c, 3) [rad/s], t_end [s]) for K searches at once: ``weights`` (K, c),
+    ``required`` (K, c) bool, ``worst`` (K,) bool. Returns (fraction (K, N), objective
+    (K, N), the :class:`~flatspin_jax.recovery.evaluate.Evaluation` (c, N)); one call of
+    the batch evaluator."""
+    inertia, omega0, t_end = conditions
+    ev = evaluate(inertia[:, None, :], omega0[:, None, :], np.asarray(torques)[None],
+                  t_end=t_end)
+    dE, fast = ev.dE_max_final, ev.fast
+    w = np.asarray(weights, float)[:, :, None]
+    req = np.asarray(required, bool)[:, :, None]
+    frac = np.sum(req & fast[None], axis=1) / np.maximum(np.sum(req, axis=1), 1)
+    finite = np.where(w > 0, np.isfinite(dE)[None], True).all(axis=1)
+    dEw = np.where(np.isfinite(dE), dE, 0.0)[None]
+    mean = np.sum(w * dEw, axis=1) / np.sum(w, axis=1)
+    mx = np.max(np.where(w > 0, dEw, -np.inf), axis=1)
+    obj = np.where(np.asarray(worst, bool)[:, None], mx, mean)
+    return frac, np.where(finite, obj, np.inf), ev
+
+
+def robust_compass(conditions, torque_of: Callable, project: Callable, starts, weights,
+                   required, worst, *, step: float = 2.0, min_step: float = 0.02
+                   ) -> list[RobustPoint]:
+    """The robust search (used by the design job and :func:`robust_search`): K searches
+    side by side, each maximising first the fraction of its required conditions with a
+    fast recovery, then minimising its objective (weighted mean, or max where ``worst``,
+    of dE_max(inf) [N m] over the conditions), by a compass search from ``starts`` (K, p):
+    the 2p axis neighbours (and, for p = 2, the 4 diagonals) at ``step`` [x units],
+    feasible improvements only, the step halved when none improves, down to ``min_step``.
+    All candidates of all searches are judged in one evaluator batch per round.
+    ``torque_of(xs (N, p)) -> (N, 3)`` [N m] and ``project(xs) -> xs`` (the feasible set:
+    a box, a cone) act on numpy rows.
+
+    Why derivative-free: fast in every sample has no smooth margin cheap enough here,
+    and the objective has kinks where a sample changes class or the worst sample changes
+    (the worst-case optimum often sits on one, where gradient steps stop short).
+    """
+    x = np.array(project(np.atleast_2d(np.asarray(starts, float))), dtype=float)
+    k, p = x.shape
+    eye = np.eye(p)
+    dirs = np.concatenate([eye, -eye] + ([np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]],
+                                                    float)] if p == 2 else []))
+    frac, obj, _ = judge(conditions, torque_of(x), weights, required, worst)
+    best = [(float(frac[j, j]), float(obj[j, j])) for j in range(k)]
+    h = np.full(k, float(step))
+    while np.any(h >= min_step):
+        active = np.flatnonzero(h >= min_step)
+        cand = np.concatenate([project(x[j] + h[j] * dirs) for j in active])
+        frac, obj, _ = judge(conditions, torque_of(cand), weights[active], required[active],
+                                worst[active])
+        for r, j in enumerate(active):
+            sl = slice(r * len(dirs), (r + 1) * len(dirs))
+            fr, ob = frac[r, sl], obj[r, sl]
+            # better: a larger fraction, or the same fraction and a smaller objective
+            good = (fr > best[j][0] + 1e-9) | ((fr >= best[j][0] - 1e-9) & (ob < best[j][1]))
+            if good.any():
+                order = np.lexsort((ob, -fr))
+                i = int(next(i for i in order if good[i]))
+                x[j], best[j] = cand[sl][i], (float(fr[i]), float(ob[i]))
+            else:
+                h[j] /= 2.0
+    frac, obj, ev = judge(conditions, torque_of(x), weights, required, worst)
+    return [RobustPoint(x=x[j].copy(), fraction=float(frac[j, j]), objective=float(obj[j, j]),
+                        dE=ev.dE_max_final[:, j], fast=ev.fast[:, j], code=ev.code[:, j])
+            for j in range(k)]
+
+
 def robust_search(
     craft: Spacecraft,
     omega0,
@@ -250,12 +322,8 @@ def robust_search(
     starts_alpha_deg=None,
     alpha_range_deg: tuple[float, float] = (-90.0, 0.0),
     n_alpha: int = 46,
-    max_starts: int = 2,
-    learning_rate: float = 0.5,
-    decay: float = 0.85,
-    max_steps: int = 60,
-    tol_deg: float = 5e-3,
-    boundary_tol_deg: float = 0.01,
+    step_deg: float = 2.0,
+    tol_deg: float = 0.01,
     require_nominal_fast: bool = True,
     t_end: float = 200.0,
     progress: bool = False,
@@ -266,11 +334,13 @@ def robust_search(
 
     ``samples`` default to :func:`uncertainty_samples` (``n_samples``, ``spread``,
     ``nutation_deg``, ``seed``) with the |H| of ``omega0`` [rad/s]. ``starts_alpha_deg``
-    (signed alpha, deg) replaces the grid local minima as starts (each projected onto the
-    nearest feasible interval), for both searches. ``require_nominal_fast``: the robust
-    design must also recover fast for the nominal craft and state (default; without it the
-    robust optimum at 16 N m, 4 samples of 5 % / 1 deg, sat at -64.6 deg, fast in all
-    samples but slow at nominal: the sampled feasible set reaches beyond the nominal one).
+    (signed alpha, deg, two values: nominal and robust) replaces the best grid points as
+    starts. ``require_nominal_fast``: the robust design must also recover fast for the
+    nominal craft and state (default; without it the robust optimum at 16 N m, 4 samples
+    of 5 % / 1 deg, sat at -64.6 deg, fast in all samples but slow at nominal: the sampled
+    feasible set reaches beyond the nominal one). Both optima come from
+    :func:`robust_compass` (``step_deg`` down to ``tol_deg``) started at the best
+    feasible point of an ``n_alpha`` grid over ``alpha_range_deg``.
     """
     if not (isinstance(magnitude, (int, float)) and math.isfinite(magnitude) and magnitude > 0):
         raise ValueError(f"torque magnitude must be a positive number [N m], got {magnitude!r}")
@@ -289,39 +359,54 @@ def robust_search(
                                       seed=seed, H0=float(jnp.sqrt(h_squared(craft, w0))))
     n = len(samples.phase)
     # Conditions: row 0 the nominal craft and state, rows 1..n the samples.
-    cond_I = np.concatenate([np.asarray(craft.inertia, float)[None], samples.inertia])
-    cond_w = np.concatenate([np.asarray(w0)[None], samples.omega0])
+    cond = (np.concatenate([as_inertia(craft)[None], samples.inertia]),
+            np.concatenate([np.asarray(w0)[None], samples.omega0]), t_end)
+    # Search 0: the nominal optimum (nominal row weighted and required); search 1: the
+    # robust one (samples weighted; samples, and by default the nominal row, required).
+    weights = np.stack([np.eye(n + 1)[0], np.concatenate([[0.0], np.full(n, 1.0 / n)])])
+    required = np.stack([np.eye(n + 1)[0] > 0,
+                         np.concatenate([[require_nominal_fast], np.ones(n, bool)])])
+    worst = np.array([False, mode == "worst"])
+
+    def torque_of(xs):
+        return polar_torques(magnitude, np.asarray(xs)[:, 0])
+
+    def project(xs):
+        return np.clip(xs, lo_a, hi_a)
+
     grid = np.linspace(lo_a, hi_a, n_alpha)
-
-    def metrics(alpha):
-        """(dE, code) of every condition at each alpha: arrays (n + 1, len(alpha))."""
-        a = np.asarray(alpha, float)
-        dE, _, code = polar_metrics(cond_I[:, None, :], cond_w[:, None, :], magnitude,
-                                    a[None, :], t_end=t_end)
-        return dE, code
-
-    def feasible(code):
-        """(nominal fast, robust-feasible) per column."""
-        fast = code == FAST_RECOVERY
-        rob = np.all(fast if require_nominal_fast else fast[1:], axis=0)
-        return fast[0], rob
-
-    g_dE, g_code = metrics(grid)
-    fast_nom, fast_rob = feasible(g_code)
+    frac, obj, g = judge(cond, torque_of(grid[:, None]), weights, required, worst)
+    g_dE = g.dE_max_final
+    fast_nom = g.fast[0]
+    fast_rob = frac[1] >= 1.0 - 1e-9
     if progress:
         print(f"  {n} samples, |T| = {magnitude} N m: {int(fast_nom.sum())} nominal-fast and "
               f"{int(fast_rob.sum())} robust-feasible of {n_alpha} grid directions", flush=True)
-
-    def is_fast(rows, pts):
-        f_n, f_r = feasible(metrics(pts)[1])
-        return np.where(np.asarray(rows) == 0, f_n, f_r)
-
-    boxes = _fast_boxes(grid, np.stack([fast_nom, fast_rob]), is_fast, boundary_tol_deg)
-    if not boxes[0]:
+    if not fast_nom.any():
         raise ValueError(f"no fast-recovery direction at |T| = {magnitude} N m (nominal)")
-    if not boxes[1]:
+    if not fast_rob.any():
         raise ValueError(f"no direction at |T| = {magnitude} N m recovers fast in all {n} "
                          "samples; reduce the spread or raise |T|")
+    if starts_alpha_deg is None:
+        starts = [grid[int(np.argmin(np.where(ok, obj[r], np.inf)))]
+                  for r, ok in enumerate((fast_nom, fast_rob))]
+    else:
+        starts = [float(v) for v in np.broadcast_to(np.asarray(starts_alpha_deg, float), (2,))]
+    nom_p, rob_p = robust_compass(cond, torque_of, project, np.asarray(starts)[:, None],
+                                  weights, required, worst, step=step_deg, min_step=tol_deg)
+
+    def design(pt):
+        a = float(pt.x[0])
+        return RobustDesign(
+            alpha_deg=a, torque=tuple(float(t) for t in torque_of(pt.x[None])[0]),
+            dE_nominal=float(pt.dE[0]), dE_expected=float(np.mean(pt.dE[1:])),
+            dE_worst=float(np.max(pt.dE[1:])), fast_fraction=float(np.mean(pt.fast[1:])),
+            motion_nominal=MOTION_NAMES[int(pt.code[0])])
+
+    nom, rob = design(nom_p), design(rob_p)
+    cross = {"nominal_design_expected": nom.dE_expected - rob.dE_expected,
+             "nominal_design_worst": nom.dE_worst - rob.dE_worst,
+             "robust_design_nominal": rob.dE_nominal - nom.dE_nominal}
     curves = {
         "alpha_deg": grid,
         "nominal": np.where(fast_nom, g_dE[0], np.nan),
@@ -331,94 +416,6 @@ def robust_search(
         "nominal_fast": fast_nom,
         "robust_fast": fast_rob,
     }
-    # Per lane: weights over the conditions and the max flag. The nominal lanes weight the
-    # nominal row only; the robust lanes the samples.
-    w_nom = np.eye(n + 1)[0]
-    w_rob = np.concatenate([[0.0], np.full(n, 1.0 / n)])
-    worst = mode == "worst"
-    objective_curves = (curves["nominal"], np.where(fast_rob, curves[mode], np.nan))
-    lanes_x, lanes_lo, lanes_hi, lanes_w, lanes_worst, kind = [], [], [], [], [], []
-    for r, (vals, bx) in enumerate(zip(objective_curves, boxes, strict=True)):
-        if starts_alpha_deg is None:
-            picks = [(grid[i], j) for i, j in _local_minima_starts(
-                np.where(np.isfinite(vals), vals, np.inf), bx, max_starts)]
-        else:
-            picks = [(float(s), min(range(len(bx)), key=lambda j, s=s: max(
-                bx[j][0] - s, s - bx[j][1], 0.0))) for s in starts_alpha_deg]
-        for a, j in picks:
-            lo, hi = bx[j][:2]
-            lanes_x.append([min(max(a, lo), hi)])
-            lanes_lo.append([lo])
-            lanes_hi.append([hi])
-            lanes_w.append(w_nom if r == 0 else w_rob)
-            lanes_worst.append(float(worst and r == 1))
-            kind.append(r)
-    f = jnp.result_type(float)
-    lanes = (jnp.asarray(lanes_lo, f), jnp.asarray(lanes_hi, f), jnp.asarray(lanes_w, f),
-             jnp.asarray(lanes_worst, f))
-    conditions = samples._replace(inertia=cond_I, omega0=cond_w)
-
-    @forward_grad
-    def loss(x, lane):
-        v = robust_objective(conditions, lambda a: polar_torque(magnitude, jnp.deg2rad(a[0])),
-                             x, weights=lane[2], t_end=t_end, options=FORWARD)
-        # robust_objective's mode is static; the lane's flag picks mean or max.
-        return _combine(v.dE, lane[2], lane[3] > 0)
-
-    if progress:
-        print(f"  {kind.count(0)} nominal + {kind.count(1)} robust ({mode}) lanes", flush=True)
-    run = projected_adam(loss, lanes_x, lambda x, lane: jnp.clip(x, lane[0], lane[1]), lanes,
-                         learning_rate=learning_rate, decay=decay, max_steps=max_steps,
-                         tol=tol_deg, progress=progress, label="alpha", unit="deg")
-
-    def scored(alpha):
-        """(nominal objective, robust objective) at each alpha, inf where infeasible."""
-        dE, code = metrics(alpha)
-        f_n, f_r = feasible(code)
-        rob = np.max(dE[1:], axis=0) if worst else np.mean(dE[1:], axis=0)
-        return np.where(f_n, dE[0], np.inf), np.where(f_r, rob, np.inf)
-
-    # Best feasible point per search among the finals and the grid.
-    xf = run.x[:, 0]
-    f_obj = scored(xf)
-    best = []
-    for r in (0, 1):
-        cand = [(f_obj[r][i], xf[i]) for i in np.flatnonzero(np.asarray(kind) == r)]
-        g = np.where(np.isfinite(objective_curves[r]), objective_curves[r], np.inf)
-        cand.append((g[int(np.argmin(g))], grid[int(np.argmin(g))]))
-        best.append(list(min(cand)))
-    # Polish: a derivative-free zoom (7 points, bracket / 3 per round, both searches in one
-    # batch) down to boundary_tol_deg. Why: the worst case is a max with kinks where
-    # the worst sample changes; there the optimum often sits, and Adam's decaying steps
-    # end a few tenths of a degree short (measured: 0.27 deg, 4 % above the kink value).
-    # Only feasible improvements are accepted.
-    h = 2.0 * learning_rate
-    while h > boundary_tol_deg:
-        pts = [np.clip(b[1] + np.linspace(-h, h, 7), lo_a, hi_a) for b in best]
-        vals = scored(np.concatenate(pts))
-        for r in (0, 1):
-            v = vals[r][7 * r:7 * (r + 1)]
-            i = int(np.argmin(v))
-            if v[i] < best[r][0]:
-                best[r] = [v[i], pts[r][i]]
-        h /= 3.0
-    best = [b[1] for b in best]
-
-    b_dE, b_code = metrics(np.asarray(best))
-
-    def design(c):
-        T = polar_torque(magnitude, math.radians(best[c]))
-        return RobustDesign(
-            alpha_deg=float(best[c]), torque=tuple(float(t) for t in T),
-            dE_nominal=float(b_dE[0, c]), dE_expected=float(np.mean(b_dE[1:, c])),
-            dE_worst=float(np.max(b_dE[1:, c])),
-            fast_fraction=float(np.mean(b_code[1:, c] == FAST_RECOVERY)),
-            motion_nominal=MOTION_NAMES[int(b_code[0, c])])
-
-    nom, rob = design(0), design(1)
-    cross = {"nominal_design_expected": nom.dE_expected - rob.dE_expected,
-             "nominal_design_worst": nom.dE_worst - rob.dE_worst,
-             "robust_design_nominal": rob.dE_nominal - nom.dE_nominal}
     if progress:
         for name, d in (("nominal", nom), ("robust", rob)):
             print(f"  {name:8s}: alpha = {d.alpha_deg:8.3f} deg, dE nominal / expected / worst"
@@ -426,6 +423,56 @@ def robust_search(
                   f"in {100 * d.fast_fraction:.0f} % of samples", flush=True)
     return RobustResult(
         mode=mode, magnitude=float(magnitude), nominal=nom, robust=rob, cross_loss=cross,
-        nominal_intervals_deg=[(lo, hi) for lo, hi, _, _ in boxes[0]],
-        robust_intervals_deg=[(lo, hi) for lo, hi, _, _ in boxes[1]],
-        curves=curves, samples=samples.describe(), converged=run.converged, steps=run.steps)
+        nominal_intervals_deg=[(float(grid[i]), float(grid[j])) for i, j in runs(fast_nom)],
+        robust_intervals_deg=[(float(grid[i]), float(grid[j])) for i, j in runs(fast_rob)],
+        curves=curves, samples=samples.describe(), converged=True, steps=0)
+
+
+def robust_thruster(craft: Spacecraft, omega0, thruster, samples: UncertaintySamples,
+                    recommended_tilt_deg, *, t_end=200.0, n_grid: int = 9,
+                    step_deg: float = 2.0, tol_deg: float = 0.02) -> dict:
+    """The robust thruster tilt [deg] (the design job's): the largest fraction of
+    ``samples`` with a fast recovery that any tilt in the mounting cone reaches, and among
+    those tilts the least expected dE_max(inf) [N m] (sample mean); plus the recommended
+    tilt judged under the same samples. :func:`robust_compass` started at the better of
+    the best point of an ``n_grid`` x ``n_grid`` grid over the cone and the recommended
+    tilt. Returns {"recommended": RobustPoint, "robust": RobustPoint or None,
+    "best_fraction", "nominal": Evaluation of the robust tilt at the nominal craft}; the
+    points' ``dE`` / ``fast`` / ``code`` are per sample.
+    """
+    from ..physics.torque import project_to_cone
+    from .thruster import Placement, cone_deg, cone_grid, placement_torques
+
+    n = len(samples.phase)
+    # The conditions are the samples alone (the nominal craft is judged once, at the end).
+    cond = (samples.inertia, samples.omega0, t_end)
+    weights = np.full((1, n), 1.0 / n)
+    required = weights > 0
+    worst = np.array([False])
+    place = Placement(thruster, None)
+    cone = cone_deg(thruster)
+
+    def torque_of(xs):
+        return placement_torques(place, xs)
+
+    def project(xs):
+        return np.asarray(jax.vmap(lambda t: project_to_cone(t, jnp.asarray(cone)))(
+            jnp.asarray(xs)))
+
+    rec = np.asarray(recommended_tilt_deg, float)
+    grid = np.concatenate([rec[None], cone_grid(cone, n_grid)])
+    frac, obj, g = judge(cond, torque_of(grid), weights, required, worst)
+    rec_pt = RobustPoint(x=rec, fraction=float(frac[0, 0]), objective=float(obj[0, 0]),
+                         dE=g.dE_max_final[:, 0], fast=g.fast[:, 0], code=g.code[:, 0])
+    best_frac = float(np.max(np.where(np.isfinite(obj[0]), frac[0], 0.0)))
+    if best_frac <= 0:
+        return {"recommended": rec_pt, "robust": None, "best_fraction": best_frac,
+                "nominal": None}
+    ok = (frac[0] >= best_frac - 1e-9) & np.isfinite(obj[0])
+    # grid[0] is the recommended tilt: it wins ties, as the job always preferred it
+    start = grid[int(np.argmin(np.where(ok, obj[0], np.inf)))]
+    (pt,) = robust_compass(cond, torque_of, project, start[None], weights, required, worst,
+                           step=step_deg, min_step=tol_deg)
+    nominal = evaluate(craft, omega0, torque_of(pt.x[None]), t_end=t_end).take(0)
+    return {"recommended": rec_pt, "robust": pt, "best_fraction": max(best_frac, pt.fraction),
+            "nominal": nominal}

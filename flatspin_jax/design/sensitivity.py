@@ -1,5 +1,5 @@
 """Sensitivity analysis: Jacobians of the recovery metrics with respect to the inertias,
-the spin rate and the torque, as a table of normalised elasticities (issue 4, item 5).
+the spin rate and the torque, as a table of normalised elasticities.
 
 Parameters (theta): the principal inertias A, B, C [kg m^2], the pure flat-spin rate
 Omega0 [rad/s] (omega0 = (0, 0, Omega0)), the torque components T1, T2, T3 [N m] and the

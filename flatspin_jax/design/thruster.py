@@ -30,7 +30,7 @@ paper craft the constraint is inactive at the optimum (the least residual lies w
 the fast zone, as in 001 Table 2), where the penalty is identically zero.
 
 Method: an ``n_grid`` x ``n_grid`` grid over the cone (points outside dropped) classified
-and evaluated in one vmapped batch; projected Adam (``_adam.py``, all starts in one jitted
+and evaluated by the one batch evaluator; projected Adam (``adam.py``, all starts in one jitted
 batch, tilt in deg, face offsets rescaled so that the face spans the same numeric range as
 the cone) from the ``n_starts`` best fast grid points, picked greedily with the grid
 neighbours of every chosen point excluded so the starts spread over different basins.
@@ -51,10 +51,10 @@ import numpy as np
 
 from ..physics.body import Spacecraft
 from ..physics.torque import Face, Thruster, project_to_cone
-from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, motion_code
+from ..recovery.classify import MOTION_NAMES
+from ..recovery.evaluate import Evaluation, as_inertia, evaluate
 from ..recovery.margins import recovery_margins
-from ..recovery.simulate import dynamic_scalar
-from ._adam import FORWARD, forward_grad, projected_adam
+from .adam import FORWARD, AdamOptions, forward_grad, projected_adam
 
 __all__ = ["ThrusterResult", "thruster_search", "cone_landscape"]
 
@@ -70,7 +70,9 @@ class ThrusterResult(NamedTuple):
     direction, ``position`` the thruster position (on ``face`` when searched, ``uv_m`` its
     in-plane offset, else None); ``converged``/``steps`` of the Adam run; ``starts_deg`` /
     ``finals_deg`` / ``finals_dE`` the refined starts (tilts) and their end points (dE NaN
-    when an end point is not a fast recovery); ``grid_best_dE`` the best fast grid value.
+    when an end point is not a fast recovery); ``grid_best_dE`` the best fast grid value;
+    ``evaluation`` the :class:`~flatspin_jax.recovery.evaluate.Evaluation` of the answer
+    (its metrics and events: no need to solve it again).
     """
 
     tilt_deg: tuple[float, float]
@@ -88,6 +90,7 @@ class ThrusterResult(NamedTuple):
     finals_dE: list[float]
     uv_m: tuple[float, float] | None
     grid_best_dE: float
+    evaluation: Evaluation | None = None
 
 
 # -- shared with burn.py: validation, the cone grid, starts and the face parameterisation --
@@ -206,24 +209,41 @@ class Placement(eqx.Module):
 
 
 @eqx.filter_jit
-def _evaluate(craft, omega0, placement, xs, t_end):
-    """Vmapped margins and metrics at the search vectors xs (N, p)."""
-
-    def one(x):
-        T = placement.torque(x)
-        m = recovery_margins(craft, omega0, T, t_end=t_end)
-        return dict(dE=m.metrics.dE_max_final, code=motion_code(m.metrics),
-                    margin=m.fast_margin, t_sep=m.metrics.t_sep, torque=T)
-
-    return jax.vmap(one)(xs)
+def _torques(placement, xs):
+    return jax.vmap(placement.torque)(xs)
 
 
-def _evaluate_padded(craft, omega0, placement, xs, t_end, size):
-    """:func:`_evaluate` on xs padded to ``size`` rows (reuses the grid's compilation)."""
-    xs = np.asarray(xs, float)
-    pad = np.concatenate([xs, np.repeat(xs[:1], max(size - len(xs), 0), axis=0)])
-    out = _evaluate(craft, omega0, placement, jnp.asarray(pad), dynamic_scalar(t_end))
-    return {k: np.asarray(v)[: len(xs)] for k, v in out.items()}
+def placement_torques(placement: Placement, xs) -> np.ndarray:
+    """T = r x F d [N m] at the search vectors xs (N, p), numpy (N, 3)."""
+    return np.asarray(_torques(placement, jnp.asarray(np.atleast_2d(xs), jnp.result_type(float))))
+
+
+def evaluate_placements(craft, omega0, placement: Placement, xs, t_end, *,
+                        margins: bool = False) -> Evaluation:
+    """Metrics, class (and margins) at the search vectors xs (N, p) (the one evaluator,
+    :func:`~flatspin_jax.recovery.evaluate.evaluate`)."""
+    return evaluate(craft, omega0, placement_torques(placement, xs), t_end=t_end,
+                    margins=margins)
+
+
+@forward_grad
+def thruster_loss(x, lane, data):
+    """The exact-penalty objective of one lane (module docstring): x the search vector,
+    ``data`` = {"inertia" [kg m^2], "omega0" [rad/s], "t_end" [s], "placement",
+    "dE_ref" [N m], "m_ref" [rad/s^2], "delta" [rad/s^2]}; ``lane`` unused. Module level
+    with its data as arguments: a second search reuses the compiled Adam step."""
+    del lane
+    i = data["inertia"]
+    m = recovery_margins(Spacecraft(i[0], i[1], i[2]), data["omega0"],
+                         data["placement"].torque(x), t_end=data["t_end"], options=FORWARD)
+    deficit = jnp.maximum(0.0, data["delta"] - m.fast_margin)
+    return m.metrics.dE_max_final / data["dE_ref"] + _PENALTY_MU * deficit / data["m_ref"]
+
+
+def project_placement(x, lane, data):
+    """Projection of a search vector onto the cone (and the face): ``data["placement"]``."""
+    del lane
+    return data["placement"].project(x)
 
 
 def cone_landscape(craft: Spacecraft, omega0, thruster: Thruster, *, n: int = 21,
@@ -243,11 +263,18 @@ def cone_landscape(craft: Spacecraft, omega0, thruster: Thruster, *, n: int = 21
     a, b = np.meshgrid(g, g, indexing="ij")
     xs = np.stack([a.ravel(), b.ravel()], axis=1)
     inside = (np.hypot(a, b) <= c * (1 + 1e-12))
-    out = _evaluate_padded(craft, w0, Placement(thruster, None), xs, t_end, len(xs))
-    dE = np.where(inside, out["dE"].reshape(n, n), np.nan)
-    code = np.where(inside, out["code"].reshape(n, n), -1)
-    return dict(tilt_a_deg=g, tilt_b_deg=g, dE_max_final=dE, motion=code, inside=inside,
-                fast_margin=np.where(inside, out["margin"].reshape(n, n), np.nan),
+    # Only the directions inside the cone are solved (the corners are NaN anyway).
+    out = evaluate_placements(craft, w0, Placement(thruster, None), xs[inside.ravel()], t_end,
+                              margins=True)
+
+    def fill(v, empty):
+        full = np.full(n * n, empty, dtype=np.asarray(v).dtype)
+        full[inside.ravel()] = v
+        return full.reshape(n, n)
+
+    return dict(tilt_a_deg=g, tilt_b_deg=g, dE_max_final=fill(out.dE_max_final, np.nan),
+                motion=fill(out.code, -1), inside=inside,
+                fast_margin=fill(out.fast_margin, np.nan),
                 cone_half_angle_deg=c, torque_nominal=np.asarray(thruster.torque()),
                 t_end=float(t_end))
 
@@ -285,58 +312,57 @@ def thruster_search(
     c = cone_deg(thruster)
     pts = cone_grid(c, n_grid)
     xs = place.x_of(pts, place.start_uv)
-    grid = _evaluate_padded(craft, w0, place, xs, t_end, len(xs))
-    fast = (grid["code"] == FAST_RECOVERY) & np.isfinite(grid["dE"])
+    grid = evaluate_placements(craft, w0, place, xs, t_end)
+    fast = grid.fast & np.isfinite(grid.dE_max_final)
     if not np.any(fast):
         raise ValueError(f"no fast recovery on the {n_grid} x {n_grid} grid over the "
                          f"{c:g} deg cone; a stronger thruster or another nominal direction "
                          "is needed")
-    dE_grid = np.where(fast, grid["dE"], np.inf)
+    dE_grid = np.where(fast, grid.dE_max_final, np.inf)
     ig = int(np.argmin(dE_grid))
     spacing = 2 * c / (n_grid - 1)
     starts = pick_starts(pts, dE_grid, n_starts, spacing)
     x0 = xs[starts]
 
-    dE_ref = float(dE_grid[ig])
+    f = jnp.result_type(float)
+    # The scale of w1': the nominal direction's |T| at the grid's position, over A.
     m_ref = float(jnp.linalg.norm(thruster.torque(position=place.position(jnp.asarray(xs[0])))
                                   )) / float(craft.A)
-    delta = _PENALTY_BUFFER * m_ref
-
-    # Forward-mode gradient (2-4 parameters: cheaper than reverse, _adam.forward_grad).
-    @forward_grad
-    def loss(x, _lane):
-        m = recovery_margins(craft, w0, place.torque(x), t_end=t_end, options=FORWARD)
-        deficit = jnp.maximum(0.0, delta - m.fast_margin)
-        return m.metrics.dE_max_final / dE_ref + _PENALTY_MU * deficit / m_ref
-
-    run = projected_adam(loss, x0, lambda x, _lane: place.project(x), None,
-                         learning_rate=learning_rate, max_steps=max_steps, tol=tol_deg,
+    data = {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": w0,
+            "t_end": jnp.asarray(t_end, f), "placement": place,
+            "dE_ref": jnp.asarray(dE_grid[ig], f), "m_ref": jnp.asarray(m_ref, f),
+            "delta": jnp.asarray(_PENALTY_BUFFER * m_ref, f)}
+    run = projected_adam(thruster_loss, x0, project_placement, None, data,
+                         options=AdamOptions(learning_rate=learning_rate, max_steps=max_steps,
+                                             tol=tol_deg),
                          progress=progress, label="x", unit="(deg)")
-    fin = _evaluate_padded(craft, w0, place, run.x, t_end, len(xs))
-    fin_fast = (fin["code"] == FAST_RECOVERY) & np.isfinite(fin["dE"])
-    dE_fin = np.where(fin_fast, fin["dE"], np.inf)
+    fin = evaluate_placements(craft, w0, place, run.x, t_end, margins=True)
+    fin_fast = fin.fast & np.isfinite(fin.dE_max_final)
+    dE_fin = np.where(fin_fast, fin.dE_max_final, np.inf)
     j = int(np.argmin(dE_fin))
     if dE_fin[j] <= dE_grid[ig]:
-        x_best, rec = run.x[j], {k: v[j] for k, v in fin.items()}
-    else:  # the refinement never beat the grid: keep the grid point
-        x_best, rec = xs[ig], {k: v[ig] for k, v in grid.items()}
+        x_best, rec = run.x[j], fin.take(j)
+    else:  # the refinement never beat the grid: keep the grid point (with its margin)
+        x_best = xs[ig]
+        rec = evaluate_placements(craft, w0, place, xs[ig:ig + 1], t_end, margins=True).take(0)
     xb = jnp.asarray(x_best)
     uv = place.uv(xb)
     return ThrusterResult(
         tilt_deg=(float(x_best[0]), float(x_best[1])),
         direction=tuple(float(v) for v in thruster.direction(jnp.deg2rad(xb[:2]))),
         position=tuple(float(v) for v in place.position(xb)),
-        torque=tuple(float(v) for v in rec["torque"]),
-        dE_max_final=float(rec["dE"]),
-        t_sep=float(rec["t_sep"]),
-        motion=MOTION_NAMES[int(rec["code"])],
-        fast_margin=float(rec["margin"]),
+        torque=tuple(float(v) for v in rec.torque),
+        dE_max_final=float(rec.dE_max_final),
+        t_sep=float(rec.t_sep),
+        motion=MOTION_NAMES[int(rec.code)],
+        fast_margin=float(rec.fast_margin),
         converged=bool(run.converged),
         steps=int(run.steps),
         starts_deg=[(float(x[0]), float(x[1])) for x in x0],
         finals_deg=[(float(x[0]), float(x[1])) for x in run.x],
-        finals_dE=[float(v) if f else math.nan for v, f in zip(fin["dE"], fin_fast,
+        finals_dE=[float(v) if f else math.nan for v, f in zip(fin.dE_max_final, fin_fast,
                                                                  strict=True)],
         uv_m=None if uv is None else (float(uv[0]), float(uv[1])),
         grid_best_dE=float(dE_grid[ig]),
+        evaluation=rec,
     )

@@ -1,0 +1,166 @@
+"""Wall time of the ``flatspin`` command, cold and warm, with a trace / lower / compile /
+rest breakdown. A script, not a test: ``python experiments/bench_cli.py [--quick]``.
+
+Each case runs in a fresh subprocess (the way a user runs the command), with
+``XDG_CACHE_HOME`` pointing at a folder of this run: "cold" starts from an empty cache
+folder, "warm" reuses the folder a previous case filled. Cases (targets on 2 cores):
+
+* ``flatspin design`` (defaults) cold (<= 30 s) and warm (<= 10 s);
+* ``flatspin optimize --magnitude 16`` cold (<= 15 s);
+* ``flatspin simulate --torque 10 -10`` warm (<= 3 s).
+
+How the breakdown is measured: the child registers a ``jax.monitoring`` time-span
+listener before running ``flatspin_jax.cli.main`` and records the spans of JAX's own
+events, ``/jax/core/compile/jaxpr_trace_duration`` (tracing Python to a jaxpr),
+``.../jaxpr_to_mlir_module_duration`` (lowering) and ``.../backend_compile_duration``
+(XLA compilation, or loading it from the persistent cache on a hit; the load alone is
+``/jax/compilation_cache/cache_retrieval_time_sec``). Spans of one kind can nest (a jit
+traced inside another's trace), so each column is the length of the union of its spans,
+not their sum. "rest" = wall - import - trace - lower - compile: running the compiled
+programs plus Python. "import" is the time to import jax and the package. The load of the
+machine (``os.getloadavg``) is printed beside every case: the machine may be shared.
+
+Writes the table to ``experiments/results/bench_cli_cpu2.txt`` (``--out`` to change).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+
+# The child: listeners first, then the command; the spans go to a JSON file.
+CHILD = r"""
+import json, os, sys, time
+t0 = time.perf_counter()
+import jax
+from jax import monitoring
+spans = {}
+def on_span(event, start, end, **kw):
+    spans.setdefault(event, []).append((start, end))
+monitoring.register_event_time_span_listener(on_span)
+durations = {}
+def on_duration(event, secs, **kw):
+    durations[event] = durations.get(event, 0.0) + secs
+monitoring.register_event_duration_secs_listener(on_duration)
+counts = {}
+def on_event(event, **kw):
+    counts[event] = counts.get(event, 0) + 1
+monitoring.register_event_listener(on_event)
+import flatspin_jax.cli as cli
+t_import = time.perf_counter() - t0
+rc = cli.main(sys.argv[2:])
+wall = time.perf_counter() - t0
+def union(iv):
+    total, end = 0.0, -1e300
+    for a, b in sorted(iv):
+        if b <= end:
+            continue
+        total += b - max(a, end)
+        end = b
+    return total
+out = {"rc": rc, "wall": wall, "import": t_import,
+       "trace": union(spans.get("/jax/core/compile/jaxpr_trace_duration", [])),
+       "lower": union(spans.get("/jax/core/compile/jaxpr_to_mlir_module_duration", [])),
+       "compile": union(spans.get("/jax/core/compile/backend_compile_duration", [])),
+       "cache_load": durations.get("/jax/compilation_cache/cache_retrieval_time_sec", 0.0),
+       "n_compile": len(spans.get("/jax/core/compile/backend_compile_duration", [])),
+       "cache_hits": counts.get("/jax/compilation_cache/cache_hits", 0),
+       "cache_misses": counts.get("/jax/compilation_cache/cache_misses", 0)}
+json.dump(out, open(sys.argv[1], "w"))
+sys.exit(rc)
+"""
+
+
+def run_case(argv, cache_home, out_dir):
+    """Run ``flatspin argv`` in a fresh process; returns the child's measurements."""
+    with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as fh:
+        stats = fh.name
+    env = {k: v for k, v in os.environ.items() if k != "FLATSPIN_NO_CACHE"}
+    env["XDG_CACHE_HOME"] = cache_home
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    load = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", CHILD, stats, *argv], cwd=out_dir, env=env,
+                          capture_output=True, text=True)
+    outer = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"flatspin {' '.join(argv)} failed:\n{proc.stderr[-3000:]}")
+    with open(stats) as fh:
+        r = json.load(fh)
+    os.unlink(stats)
+    r["process"] = outer
+    r["load_before"] = load
+    r["load_after"] = os.getloadavg()[0]
+    return r
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=os.path.join(HERE, "results", "bench_cli_cpu2.txt"))
+    ap.add_argument("--quick", action="store_true",
+                    help="design without the Pareto front (config pareto: false)")
+    args = ap.parse_args(argv)
+    work = tempfile.mkdtemp(prefix="bench_cli_")
+    cache = os.path.join(work, "cache")
+    design = ["design", "--out", os.path.join(work, "design"), "--json"]
+    if args.quick:
+        cfg = os.path.join(work, "quick.json")
+        with open(cfg, "w") as fh:
+            json.dump({"pareto": False}, fh)
+        design += ["--config", cfg]
+    cases = [
+        # (label, argv, empty the cache first, target [s])
+        ("design cold", design, True, 30.0),
+        ("design warm", design, False, 10.0),
+        ("optimize --magnitude 16 cold", ["optimize", "--magnitude", "16", "--json"], True,
+         15.0),
+        ("simulate --torque 10 -10 warm", ["simulate", "--torque", "10", "-10", "--json"],
+         False, 3.0),
+    ]
+    rows = []
+    home = None
+    for label, cmd, cold, target in cases:
+        if cold:  # an empty cache folder; the warm case after it reuses it
+            home = os.path.join(cache, f"case{len(rows)}")
+        elif label.startswith("simulate"):  # warm: its own folder, filled by one run first
+            home = os.path.join(cache, f"case{len(rows)}")
+            run_case(cmd, home, work)
+        r = run_case(cmd, home, work)
+        rows.append((label, target, r))
+        print(f"{label:32s} {r['wall']:7.1f} s (target {target:g} s), load "
+              f"{r['load_before']:.2f}->{r['load_after']:.2f}", flush=True)
+    head = (f"{'case':32s} {'wall':>6s} {'target':>6s} {'met':>4s} {'import':>6s} "
+            f"{'trace':>6s} {'lower':>6s} {'compile':>7s} {'(load)':>6s} {'rest':>6s} "
+            f"{'n_comp':>6s} {'hits':>5s} {'load1':>5s}")
+    lines = [f"flatspin CLI timings, {os.cpu_count()} CPUs visible, "
+             f"{time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}"
+             + (" (design without the Pareto front)" if args.quick else ""),
+             "seconds; compile includes loading from the persistent cache (load); rest = "
+             "wall - import - trace - lower - compile; load1 = 1-min load average before",
+             head]
+    for label, target, r in rows:
+        rest = r["wall"] - r["import"] - r["trace"] - r["lower"] - r["compile"]
+        met = "yes" if r["wall"] <= target else "no"
+        lines.append(
+            f"{label:32s} {r['wall']:6.1f} {target:6.1f} {met:>4s} "
+            f"{r['import']:6.1f} {r['trace']:6.1f} {r['lower']:6.1f} {r['compile']:7.1f} "
+            f"{r['cache_load']:6.1f} {rest:6.1f} {r['n_compile']:6d} {r['cache_hits']:5d} "
+            f"{r['load_before']:5.2f}")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    os.makedirs(os.path.dirname(args.out), exist_ok=True)
+    with open(args.out, "w") as fh:
+        fh.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

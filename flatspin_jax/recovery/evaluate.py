@@ -1,0 +1,178 @@
+"""The one batch evaluator: metrics, margins and motion class of N recoveries.
+
+:func:`evaluate` solves N recoveries (per-case inertia, initial state and torque) and
+returns their :class:`~.events.RecoveryMetrics`, the smooth margins of
+:func:`~.margins.recovery_margins` and the motion code of :mod:`.classify`, as numpy
+arrays. Every design search and study calls it instead of wrapping its own vmap.
+
+Why one evaluator: each jitted, vmapped wrapper around the solve costs a full trace and
+compilation (10-30 s on 2 cores); with one kernel the whole design job compiles it once
+per batch size. Batch sizes are bucketed (:data:`BUCKETS`: N is padded up to the next
+bucket, longer batches run in chunks of the largest), the horizon ``t_end`` is data
+(:func:`~.simulate.dynamic_scalar`) and the craft enters as an inertia array, so a new
+craft, state, torque or horizon reuses the compiled kernel (one with margins, one
+without: ``margins=``). Padding repeats the first
+case (a valid recovery) and is dropped before returning.
+
+The cost of a padded lane: vmap over the adaptive solve runs in lock-step, so a chunk
+costs about as much as its slowest lane (padding repeats a real case, never a harder one).
+
+:func:`map_padded` is the padding and chunking on its own, for kernels that are not a
+recovery (the burn cut-off of :mod:`flatspin_jax.design.burn`).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..physics.body import Spacecraft
+from .classify import is_fast, motion_code
+from .events import RecoveryMetrics, recovery_metrics
+from .margins import recovery_margins
+from .simulate import SolverOptions, dynamic_scalar
+
+__all__ = ["BUCKETS", "EVALUATION_OPTIONS", "Evaluation", "evaluate", "map_padded",
+           "as_inertia"]
+
+#: Padded batch sizes: every batch runs in chunks of 32 lanes. One size, because each size
+#: is a compilation of its own (5-9 s on 2 cores, about the same for 4, 32 or 64 lanes)
+#: while lanes are cheap (measured at 10 N m, 200 s, metrics kernel: 4 lanes 0.06 s, 32
+#: lanes 0.17 s, 64 lanes 0.28 s).
+BUCKETS = (32,)
+
+
+class Evaluation(NamedTuple):
+    """Result of :func:`evaluate`, numpy arrays with the batch shape.
+
+    ``metrics`` - :class:`~.events.RecoveryMetrics` (times [s], rates [rad/s], energies
+    [N m]; NaN where the event did not occur); ``fast_margin`` [rad/s^2],
+    ``w1_first_min`` [rad/s], ``t_fast_margin`` [s] - :class:`~.margins.RecoveryMargins`
+    (None unless evaluated with ``margins=True``);
+    ``code`` - motion code (:func:`~.classify.motion_code`); ``fast`` - a fast recovery
+    (:func:`~.classify.is_fast`, the one rule); ``torque`` (..., 3) [N m] the torques evaluated.
+    """
+
+    metrics: RecoveryMetrics
+    fast_margin: np.ndarray
+    w1_first_min: np.ndarray
+    t_fast_margin: np.ndarray
+    code: np.ndarray
+    fast: np.ndarray
+    torque: np.ndarray
+
+    @property
+    def dE_max_final(self) -> np.ndarray:
+        """dE_max(inf) [N m] (NaN without a recovery)."""
+        return self.metrics.dE_max_final
+
+    @property
+    def t_sep(self) -> np.ndarray:
+        """Separatrix crossing [s] (NaN without a recovery)."""
+        return self.metrics.t_sep
+
+    def take(self, i):
+        """Case(s) ``i`` (an index or index array into the leading axis)."""
+        return jax.tree.map(lambda v: v[i], self)  # None fields stay None
+
+
+def as_inertia(craft) -> np.ndarray:
+    """(A, B, C) [kg m^2] of a :class:`Spacecraft` or an (..., 3) array, as numpy."""
+    if isinstance(craft, Spacecraft):
+        return np.stack([np.asarray(craft.A, float), np.asarray(craft.B, float),
+                         np.asarray(craft.C, float)], axis=-1)
+    return np.asarray(craft, dtype=float)
+
+
+#: The evaluator's default solver options: the defaults with diffrax's forward-mode
+#: adjoint. The evaluator never differentiates, and the forward-mode solve is a plain
+#: while loop, the same steps as the default checkpointed one but quicker to compile
+#: (measured on a shared 2-core machine, metrics kernel, 32 lanes: 7.2 s against 9.1 s).
+EVALUATION_OPTIONS = SolverOptions(adjoint=diffrax.ForwardMode())
+
+
+def _bucket(n: int) -> int:
+    for b in BUCKETS:
+        if n <= b:
+            return b
+    return BUCKETS[-1]
+
+
+def map_padded(kernel: Callable, batched, *shared):
+    """``kernel(batch, *shared)`` over the leading axis of the pytree ``batched`` (numpy
+    leaves, length N), padded to a bucket of :data:`BUCKETS` and chunked, so that one
+    compilation of ``kernel`` per bucket serves every N. ``kernel`` must be jitted (a
+    module-level ``eqx.filter_jit`` function: its cache then persists across calls) and
+    return a pytree of arrays with leading axis the batch. Returns numpy leaves of length
+    N."""
+    leaves, tree = jax.tree.flatten(batched)
+    n = int(leaves[0].shape[0])
+    if n == 0:
+        raise ValueError("an empty batch")
+    size = _bucket(n)
+    pad = -n % size
+    # Padding repeats the first case: a valid input, dropped below.
+    leaves = [np.concatenate([v, np.repeat(v[:1], pad, axis=0)]) for v in leaves]
+    outs = []
+    for s in range(0, n + pad, size):
+        chunk = jax.tree.unflatten(tree, [jnp.asarray(v[s:s + size]) for v in leaves])
+        outs.append(kernel(chunk, *shared))
+    return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:n], *outs)
+
+
+@eqx.filter_jit
+def _kernel(batch, t_end, options, margins):
+    def one(inertia, omega0, torque):
+        craft = Spacecraft(inertia[0], inertia[1], inertia[2])
+        if margins:
+            mg = recovery_margins(craft, omega0, torque, t_end=t_end, options=options)
+            m, extra = mg.metrics, (mg.fast_margin, mg.w1_first_min, mg.t_fast_margin)
+        else:
+            m = recovery_metrics(craft, omega0, torque, t_end=t_end, options=options)
+            extra = None
+        return m, extra, motion_code(m), is_fast(m)
+
+    return jax.vmap(one)(*batch)
+
+
+def evaluate(craft, omega0, torque, *, t_end=200.0, options: SolverOptions | None = None,
+             margins: bool = False) -> Evaluation:
+    """Metrics, motion class and (``margins=True``) smooth margins of the recoveries from
+    ``omega0`` (..., 3) [rad/s] under the constant body torques ``torque`` (..., 3) [N m]
+    (or (..., 2): equatorial, T3 = 0) over [0, ``t_end``] s, for ``craft`` a
+    :class:`Spacecraft` or inertias (..., 3) [kg m^2]. The three broadcast to a common
+    batch shape (module docstring). Returns an :class:`Evaluation` of that shape.
+
+    ``margins`` selects one of two compiled kernels: the margins' dense search of w1'
+    (:func:`~.margins.recovery_margins`) costs far more to compile than the metrics
+    (measured on 2 cores: about 9 s against 2-3 s per bucket), so the callers that only
+    need the class and the metrics leave it off.
+    """
+    f = jnp.result_type(float)
+    inertia = as_inertia(craft).astype(f)
+    w0 = np.asarray(omega0, dtype=f)
+    T = np.asarray(torque, dtype=f)
+    if T.shape[-1:] == (2,):
+        T = np.concatenate([T, np.zeros(T.shape[:-1] + (1,), f)], axis=-1)
+    for name, v in (("inertia", inertia), ("omega0", w0), ("torque", T)):
+        if v.shape[-1:] != (3,):
+            raise ValueError(f"{name} needs 3 components in its last axis, got shape {v.shape}")
+    shape = np.broadcast_shapes(inertia.shape[:-1], w0.shape[:-1], T.shape[:-1])
+    n = int(np.prod(shape))
+    cols = tuple(np.broadcast_to(v, shape + (3,)).reshape(n, 3) for v in (inertia, w0, T))
+    opts = EVALUATION_OPTIONS if options is None else options
+    metrics, extra, code, fast = map_padded(_kernel, cols, dynamic_scalar(t_end), opts,
+                                            bool(margins))
+
+    def back(v):
+        return v.reshape(shape + v.shape[1:])
+
+    margin, w1m, tm = (None, None, None) if extra is None else (back(v) for v in extra)
+    return Evaluation(metrics=jax.tree.map(back, metrics), fast_margin=margin,
+                      w1_first_min=w1m, t_fast_margin=tm, code=back(code), fast=back(fast),
+                      torque=back(cols[2]))

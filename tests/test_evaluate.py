@@ -1,0 +1,55 @@
+"""The one batch evaluator (recovery/evaluate.py) against the single-case public API:
+per-case craft, state and torque, padding, chunking, broadcasting."""
+
+import numpy as np
+import pytest
+
+import flatspin_jax as fs
+from flatspin_jax.recovery.evaluate import BUCKETS, evaluate
+
+W0 = fs.flat_spin(spin_rpm=5.0)
+# Three different crafts, states and torques: a fast recovery (001 Table 1, T = (10, -10)),
+# a slower one and a torque too weak to recover within 200 s.
+INERTIA = np.array([[200.0, 300.0, 400.0], [210.0, 290.0, 405.0], [200.0, 300.0, 400.0]])
+TORQUE = np.array([[10.0, -10.0, 0.0], [12.0, -14.0, 0.5], [2.0, 0.0, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def batch():
+    omega0 = np.stack([np.asarray(W0), np.asarray(W0) * 1.02, np.asarray(W0)])
+    return omega0, evaluate(INERTIA, omega0, TORQUE)
+
+
+def test_matches_single_cases(batch):
+    omega0, ev = batch
+    for i in range(3):
+        m = fs.recovery_metrics(fs.Spacecraft(*INERTIA[i]), omega0[i], TORQUE[i])
+        assert int(ev.code[i]) == int(fs.motion_code(m))
+        assert bool(ev.fast[i]) == (int(fs.motion_code(m)) == fs.FAST_RECOVERY)
+        # The batch and the single solve take the same steps up to rounding in the order
+        # of operations; should a step decision flip, they still agree to the solver's
+        # global error (rtol 1e-10 per step, event times ~1e-8 s against scipy DOP853),
+        # far inside 1e-7 relative.
+        for name in ("t_sep", "dE_max_final", "t_first_min_w1"):
+            a, b = float(getattr(ev.metrics, name)[i]), float(getattr(m, name))
+            if np.isnan(b):
+                assert np.isnan(a), (name, i)  # an event that did not occur stays NaN
+            else:
+                assert a == pytest.approx(b, rel=1e-7), (name, i)
+    assert ev.fast[0] and not ev.metrics.recovered[2]
+    # 001 Table 1, T = (10, -10) N m: dE_max(inf) = 4.8753 N m
+    assert float(ev.dE_max_final[0]) == pytest.approx(4.8753, abs=5e-4)
+    assert ev.fast_margin is None  # margins only when asked for
+
+
+def test_chunks_and_broadcasting(batch):
+    omega0, ev = batch
+    n = BUCKETS[-1] + 3  # more than one chunk
+    T = np.tile(TORQUE, (n // 3 + 1, 1))[:n]
+    big = evaluate(INERTIA[0], omega0[0], T)  # craft and state broadcast over the torques
+    assert big.dE_max_final.shape == (n,) and big.torque.shape == (n, 3)
+    # case 0 of every chunk is the same recovery as in the small batch
+    np.testing.assert_allclose(big.dE_max_final[0::3], ev.dE_max_final[0], rtol=1e-12)
+    np.testing.assert_array_equal(big.code[0::3], ev.code[0])
+    with pytest.raises(ValueError, match="3 components"):
+        evaluate(INERTIA[0], omega0[0], np.zeros((2, 4)))
