@@ -6,8 +6,8 @@ checked against code that shares none of its modules:
 
 * :func:`euler_rhs` - the Euler equations (000 eq. 1 with its (1c) slip corrected:
   C w3' + (B - A) w1 w2 = T3);
-* :func:`reference_events` - the recovery events of DESIGN.md as scipy events: first local
-  minimum of w1 (w1' from - to +), the separatrix crossing dE_sep = H^2/2B - E from + to -,
+* :func:`reference_events` - the recovery events of flatspin_jax/recovery/events.py as scipy
+  events: first local minimum of w1 (w1' from - to +), the separatrix crossing dE_sep = H^2/2B - E from + to -,
   the first w3 = 0 and the first w2 = 0 after it;
 * :func:`critical_torque_T1` - the critical T1* of 000 eqs. (26)-(27), generalised to a
   nutated initial state, by ``brentq``;
@@ -228,7 +228,7 @@ def critical_torque_T1(inertia, omega0) -> CriticalTorque:
 
         f(u) = [(K0/k) (cos 2u - cos 2u0) - k w10^2] / (2 (u0 - u)).
 
-    (000 eq. 25 prints +k w10^2; its Table 1 rows C/D need the minus sign, see DESIGN.md.)
+    (000 eq. 25 prints +k w10^2; its Table 1 rows C/D need the minus sign, see ERRATA.md.)
     An interior maximum satisfies f' = 0, i.e. the generalised eq. (27)
 
         cos 2u - cos 2u0 + 2 (u - u0) sin 2u - k^2 w10^2 / K0 = 0,
@@ -330,7 +330,8 @@ def _roots_sampled(ts, g, fun, direction):
 
 def reference_class(inertia, omega0, torque, *, t_end: float = 200.0, samples: int = 32,
                     rtol: float = RTOL, atol: float = ATOL):
-    """Motion class of DESIGN.md from a DOP853 solve with its own event location.
+    """Motion class (flatspin_jax/recovery/classify.py) from a DOP853 solve with its own
+    event location.
 
     Returns (code, t_sep, t_second_min_w1): code 0 no recovery, 1 fast, 2 slow (the
     crossing dE_sep + to - before / after the second - to + zero of w1'). Both conditions
