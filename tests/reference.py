@@ -7,8 +7,8 @@ checked against code that shares none of its modules:
 * :func:`euler_rhs` - the Euler equations (000 eq. 1 with its (1c) slip corrected:
   C w3' + (B - A) w1 w2 = T3);
 * :func:`reference_events` - the recovery events of flatspin_jax/recovery/events.py as scipy
-  events: first local minimum of w1 (w1' from - to +), the separatrix crossing dE_sep = H^2/2B - E from + to -,
-  the first w3 = 0 and the first w2 = 0 after it;
+  events: first local minimum of w1 (w1' from - to +), the separatrix crossing
+  dE_sep = H^2/2B - E from + to -, the first w3 = 0 and the first w2 = 0 after it;
 * :func:`critical_torque_T1` - the critical T1* of 000 eqs. (26)-(27), generalised to a
   nutated initial state, by ``brentq``;
 * :func:`long_run_asymptotes` - dE_max(inf) and t_s from a long run by plain tail means;
