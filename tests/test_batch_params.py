@@ -137,7 +137,7 @@ def test_sweep_per_cell_inertia_chunks_and_resume(tmp_path, monkeypatch):
     with open(tmp_path / "results.csv") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == ["T1", "T2", "T3", "motion", "t_sep", "t_first_min_w1",
-                             "n_steps", "A", "B", "C"]
+                             "n_steps", "ok", "A", "B", "C"]
     np.testing.assert_array_equal([[float(x[k]) for k in "ABC"] for x in rows], inertia)
     s = json.loads((tmp_path / "settings.json").read_text())
     assert set(s["craft"]) == {"per_cell_ABC_sha256"} and s["omega0"] == list(w0)
@@ -167,7 +167,7 @@ def test_sweep_per_cell_state(tmp_path):
     assert_same(r, classify_batch(c0, w0, T), rtol=0)
     with open(tmp_path / "results.csv") as f:
         rows = list(csv.DictReader(f))
-    assert list(rows[0])[7:] == ["w10", "w20", "w30"]
+    assert list(rows[0])[7:] == ["ok", "w10", "w20", "w30"]
     np.testing.assert_array_equal([[float(x[k]) for k in ("w10", "w20", "w30")]
                                    for x in rows], w0)
     s = json.loads((tmp_path / "settings.json").read_text())

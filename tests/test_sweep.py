@@ -95,7 +95,9 @@ def test_chunked_equals_one_shot(base):
     counts = base.counts()
     assert set(counts) == set(MOTION_NAMES.values())
     assert sum(counts.values()) == GRID.shape[0]
-    assert all(v > 0 for v in counts.values())  # all three zones are on this grid
+    # All three classes are on this grid; nothing is unfinished.
+    assert all(v > 0 for k, v in counts.items() if k != "unfinished")
+    assert counts["unfinished"] == 0
     assert base.compile_s >= 0 and base.elapsed_s > 0
 
 
@@ -114,7 +116,7 @@ def test_out_dir_files_csv_and_resume(base, tmp_path, monkeypatch):
         np.testing.assert_array_equal(z["motion"], base.motion[4::N_CHUNKS])
         assert {"t_sep", "t_first_min_w1", "n_steps", "ok"} <= set(z.files)
     with open(tmp_path / "results.csv") as f:
-        assert f.readline().strip() == "T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps"
+        assert f.readline().strip() == "T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps,ok"
     with open(tmp_path / "results.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == GRID.shape[0]
@@ -123,6 +125,7 @@ def test_out_dir_files_csv_and_resume(base, tmp_path, monkeypatch):
     assert [r_["motion"] for r_ in rows] == [MOTION_NAMES[int(c)] for c in base.motion]
     np.testing.assert_array_equal([float(r_["t_sep"]) for r_ in rows], base.t_sep)
     np.testing.assert_array_equal([int(r_["n_steps"]) for r_ in rows], base.n_steps)
+    assert [int(r_["ok"]) for r_ in rows] == [1] * GRID.shape[0]
     s = json.loads((tmp_path / "settings.json").read_text())
     assert s["craft"] == {"A": 200.0, "B": 300.0, "C": 400.0}
     assert s["N"] == GRID.shape[0] and s["chunk_size"] == SIZE and s["dtype"] == "float64"
@@ -130,6 +133,8 @@ def test_out_dir_files_csv_and_resume(base, tmp_path, monkeypatch):
     assert len(s["torques_sha256"]) == 64
     for k in ("flatspin_jax_version", "jax_version", "compile_s", "elapsed_s", "omega0"):
         assert k in s
+    assert s["counts"] == base.counts() and s["n_unfinished"] == 0
+    assert not (tmp_path / "sweep.lock").exists()  # released at the end
 
     # Delete one chunk: only that chunk is recomputed, the other files are untouched.
     mtimes = {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("chunk_*.npz")}
@@ -247,3 +252,97 @@ def test_validation(kw, match):
     torques, omega0 = args.pop("torques"), args.pop("omega0")
     with pytest.raises(ValueError, match=match):
         run_sweep(CRAFT, omega0, torques, **args)
+
+
+# -- a killed run, damaged chunk files, two runs into one folder (subprocesses) ---------------
+
+N16 = 16
+GRID16 = grid(N16)
+CHUNK16 = 16  # 16 strided chunks of 16 cells
+
+
+def _start_child(tmp, out_dir, delay):
+    """tests/sweep_child.py writing ``out_dir``, sleeping ``delay`` s before each chunk."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
+    env.pop("XLA_FLAGS", None)
+    return subprocess.Popen([sys.executable, str(HERE / "sweep_child.py"), str(tmp),
+                             str(N16), str(CHUNK16), str(out_dir), str(delay)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(pred, proc, timeout=300.0):
+    import time
+
+    t0 = time.monotonic()
+    while not pred():
+        if proc.poll() is not None:
+            raise AssertionError(f"child ended early: {proc.communicate()[1][-2000:]}")
+        if time.monotonic() - t0 > timeout:
+            proc.kill()
+            raise AssertionError("child too slow")
+        time.sleep(0.05)
+
+
+@pytest.fixture(scope="module")
+def base16():
+    """The uninterrupted 16 x 16 sweep, in process (no folder)."""
+    return run_sweep(CRAFT, W0, GRID16, chunk_size=CHUNK16)
+
+
+def test_killed_sweep_with_damaged_chunks_resumes(base16, tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    proc = _start_child(tmp_path / "child.npz", out, 0.3)
+    try:
+        _wait_for(lambda: len(list(out.glob("chunk_*.npz"))) >= 4, proc)
+    finally:
+        proc.kill()  # SIGKILL: no cleanup, the lock file stays behind with a dead pid
+        proc.wait()
+    lock = json.loads((out / "sweep.lock").read_text())
+    assert lock["pid"] == proc.pid
+    done = sorted(out.glob("chunk_*.npz"))
+    assert 4 <= len(done) < N16 and not (out / "results.csv").exists()
+    # Damage two finished chunks: one truncated (zipfile.BadZipFile on open), one with a
+    # flipped bit in its data (the member's CRC-32 fails on read).
+    raw = done[0].read_bytes()
+    done[0].write_bytes(raw[: len(raw) // 2])
+    raw = bytearray(done[1].read_bytes())
+    raw[len(raw) // 3] ^= 0x10
+    done[1].write_bytes(bytes(raw))
+    calls = counting(monkeypatch)
+    r = run_sweep(CRAFT, W0, GRID16, chunk_size=CHUNK16, out_dir=out)  # takes the stale lock
+    assert r.n_computed == GRID16.shape[0] - (len(done) - 2) * CHUNK16
+    assert len(calls) == N16 - len(done) + 2
+    assert_same(r, base16)
+    assert not (out / "sweep.lock").exists()
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r_["motion"] for r_ in rows] == [MOTION_NAMES[int(c)] for c in base16.motion]
+
+
+def test_second_run_into_a_folder_refuses(base16, tmp_path):
+    out = tmp_path / "run"
+    first = _start_child(tmp_path / "first.npz", out, 0.3)
+    try:
+        _wait_for(lambda: (out / "sweep.lock").exists()
+                  and bool((out / "sweep.lock").read_text()), first)
+        with pytest.raises(RuntimeError, match=rf"{out}.*pid {first.pid}"):
+            run_sweep(CRAFT, W0, GRID16, chunk_size=CHUNK16, out_dir=out)
+        with pytest.raises(RuntimeError, match=rf"pid {first.pid}"):  # nor may it clear it
+            run_sweep(CRAFT, W0, GRID16, chunk_size=CHUNK16, out_dir=out, resume=False)
+        _, err = first.communicate(timeout=600)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert first.returncode == 0, err[-2000:]
+    # The first run's results are complete and equal to the uninterrupted run.
+    with np.load(tmp_path / "first.npz") as z:
+        np.testing.assert_array_equal(z["motion"], base16.motion)
+        np.testing.assert_array_equal(z["t_sep"], base16.t_sep)
+    assert len(list(out.glob("chunk_*.npz"))) == N16
+    with open(out / "results.csv") as f:
+        assert len(list(csv.DictReader(f))) == GRID16.shape[0]
+    assert not (out / "sweep.lock").exists()
+    r = run_sweep(CRAFT, W0, GRID16, chunk_size=CHUNK16, out_dir=out)  # now free: all loaded
+    assert r.n_computed == 0
+    assert_same(r, base16)

@@ -239,3 +239,34 @@ def test_cli_bad_input_exits_2(capsys, tmp_path, argv, csv_text, needle):
     rc, out, err = run(capsys, "zones", *[a.replace("{csv}", str(csv)) for a in argv])
     assert rc == 2 and out == ""
     assert len(err.strip().splitlines()) == 1 and needle in err
+
+
+def test_unfinished_cells_are_counted_apart_and_drawn(paper_craft):
+    """A 50-step budget cuts off part of the map: those cells are ``unfinished`` in the
+    zones, the counts and the picture (its own colour), never a zone of motion."""
+    from flatspin_jax.app.plots import plot_zone_map
+
+    m = zonemap.zone_map(paper_craft, W0, grid=16, max_steps=50)
+    cut = ~m.ok
+    assert cut.any() and (~cut).any()
+    assert np.all(m.zone[cut] == zonemap.UNFINISHED)
+    assert m.counts()["unfinished"] == int(cut.sum())
+    assert sum(m.counts().values()) == 256
+    fig = plot_zone_map(m)
+    drawn = np.asarray(fig.axes[0].collections[0].get_array()).reshape(16, 16).T
+    codes = sorted(zonemap.ZONE_NAMES)
+    np.testing.assert_array_equal(np.asarray(codes)[drawn], m.grid())
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def test_points_with_negative_T1_take_their_mirror_zone(capsys, tmp_path):
+    """`zones --points` with T1 < 0: (-10, -10) N m is the mirror of (10, 10) N m (rotation
+    by pi about z, batch/taylor.py) and divergent like it, not pending."""
+    pts = tmp_path / "pts.csv"
+    pts.write_text("T1,T2\n-10,-10\n10,10\n-10,10\n10,-10\n")
+    assert main(["zones", "--points", str(pts), "--json"]) == 0
+    cells = json.loads(capsys.readouterr().out)["cells"]
+    assert [c["motion"] for c in cells] == ["no_recovery_divergent"] * 2 + ["fast_recovery"] * 2
+    assert cells[2]["t_sep"] == cells[3]["t_sep"]

@@ -112,7 +112,8 @@ def plot_recovery(times, omegas, dE_max, events: dict, *, title: str = "", path=
 #: Zone colours beyond MOTION_COLORS: the periodic solutions on the torque axes (a line, red
 #: as in 001 Fig. 2) and cells not recovered by t_end where 001 sec. 3.4 promises a later
 #: recovery.
-ZONE_EXTRA_COLORS = {"no_recovery_periodic": "#d62728", "no_recovery_pending": "#b9b9b9"}
+ZONE_EXTRA_COLORS = {"no_recovery_periodic": "#d62728", "no_recovery_pending": "#b9b9b9",
+                     "unfinished": "#000000"}
 
 
 def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 16.0, 20.0, 30.0),
@@ -153,7 +154,9 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
     norm = BoundaryNorm(np.arange(len(codes) + 1) - 0.5, cmap.N)
     fig, ax = plt.subplots(figsize=(7.6, 10.2))
     e1, e2 = edges(t1), edges(t2)
-    ax.pcolormesh(e1, e2, Z.T, cmap=cmap, norm=norm, shading="flat", rasterized=True)
+    # Colour index of each zone code (the codes need not be 0..n-1: unfinished is -1).
+    ax.pcolormesh(e1, e2, np.searchsorted(codes, Z).T, cmap=cmap, norm=norm, shading="flat",
+                  rasterized=True)
     x_lo, x_hi = min(0.0, e1[0]), e1[-1]
     y_lo, y_hi = e2[0], e2[-1]
     # Periodic solutions on the axes (001 sec. 3.2): T1 = 0 (any T2), T2 = 0 below T*.
@@ -207,6 +210,7 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
         "no_recovery_periodic": "no recovery, periodic (single-axis torque, 001 §3.2)",
         "no_recovery_pending": f"no crossing by t = {zmap.t_end:g} s "
                                "(recovers later, 001 §3.4)",
+        "unfinished": "unfinished (step budget spent before t_end: no class)",
     }
     handles = []
     for code in ZONE_ORDER:
@@ -217,7 +221,7 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
             handles.append(Line2D([], [], color=colors[name], lw=3.0, label=(
                 f"{explain[name]}: T1 = 0, or T2 = 0 with T1 < $T^*$"
                 + (f"; {share}" if n else ""))))
-        elif n or name != "no_recovery_pending":
+        elif n or name not in ("no_recovery_pending", "unfinished"):
             handles.append(Patch(fc=colors[name], ec="none", label=f"{explain[name]}: {share}"))
     handles.append(Line2D([], [], marker="o", ls="", color="#d62728", mec="k",
                           label=f"$T^*$ = {T_star:.2f} N m (critical torque on x, 001 eq. 24)"))

@@ -23,15 +23,30 @@ finishes to ``chunk_{i:05d}.npz`` (arrays ``motion, t_sep, t_first_min_w1,
 t_second_min_w1, n_steps, ok, torque`` of the chunk's real cells, ``cells`` their indices
 in the input, plus the settings and
 their sha256 ``settings_hash``), atomically (temp file + rename), and at the end
-``results.csv`` (header ``T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps``, motion by
-name, ``nan`` where an event did not occur) and ``settings.json``. A rerun with the same
+``results.csv`` (header ``T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps,ok``, motion by
+name, ``nan`` where an event did not occur, ``ok`` 1 or 0) and ``settings.json`` (with the
+per-class ``counts``, ``unfinished`` among them, and ``n_unfinished``). A cell that the
+batch engine cut off at its step budget is ``unfinished`` (motion code -1, ``ok`` 0)
+everywhere: in the result, the chunk files, the CSV and the counts; it is never a class.
+A rerun with the same
 ``out_dir`` and settings (``resume=True``) loads the chunk files already there and
 computes only the missing ones; an interrupted sweep therefore resumes where it
 stopped. The settings that must match are the craft (A, B, C, or the sha256 of the
 per-cell inertias), ``omega0`` (or the sha256 of the per-cell states), ``t_end``,
-``tol``, ``dtype``, the number of chunks, N, the sha256 of the torques and the caller's
-``settings`` dict; any difference raises ``ValueError`` naming the keys.
+``tol``, ``dtype``, the number of chunks, N, the sha256 of the torques, the step budget
+``max_steps`` and the caller's ``settings`` dict; any difference raises ``ValueError``
+naming each differing key with both values. A chunk file that cannot be read (truncated,
+bit-flipped: the zip CRC or structure fails, or its arrays are missing or of the wrong
+shape) is recomputed.
 ``resume=False`` deletes this module's files in ``out_dir`` and starts again.
+
+**One run per folder.** A run holds ``out_dir/sweep.lock`` (created with
+``O_CREAT | O_EXCL``, holding its host, pid and settings hash) from before it reads or
+clears the folder until it returns or raises. A second run into the same folder raises
+``RuntimeError`` naming the folder and the holder's pid and touches nothing; a lock left by
+a dead process on this host (killed, crashed) is taken over. A lock from another host
+cannot be checked and is never taken over (delete it by hand if that run is gone). In a
+multi-process run, process 0 holds the lock for all.
 
 **Precision.** float64 by default (needs ``jax.config.update("jax_enable_x64", True)``;
 without it a ValueError asks for it or for ``dtype=jnp.float32``). ``dtype=jnp.float32``
@@ -91,17 +106,19 @@ from jaxtyping import ArrayLike
 
 from ..physics.body import Spacecraft
 from ..recovery.classify import MOTION_NAMES
-from .taylor import batch_inputs, classify_batch
+from .taylor import DEFAULT_MAX_STEPS, batch_inputs, classify_batch
 
 __all__ = ["SweepResult", "run_sweep"]
 
-_CSV_HEADER = "T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps"
+_CSV_HEADER = "T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps,ok"
+_LOCK = "sweep.lock"
 _FIELDS = ("motion", "t_sep", "t_first_min_w1", "t_second_min_w1", "n_steps", "ok")
-_HASHED = ("craft", "omega0", "t_end", "tol", "dtype", "n_chunks", "N", "torques_sha256")
+_HASHED = ("craft", "omega0", "t_end", "tol", "dtype", "n_chunks", "N", "torques_sha256",
+           "max_steps")
 # Recorded in settings.json, not part of the resume check (the chunk membership depends on
 # n_chunks and N only, so a folder resumes on another device count with the same chunks).
 _META = ("settings_hash", "flatspin_jax_version", "jax_version", "n_devices", "n_processes",
-         "chunk_size", "compile_s", "elapsed_s", "n_computed")
+         "chunk_size", "compile_s", "elapsed_s", "n_computed", "counts", "n_unfinished")
 
 
 class SweepResult(eqx.Module):
@@ -110,8 +127,9 @@ class SweepResult(eqx.Module):
     ``motion`` int32 codes of :data:`flatspin_jax.recovery.classify.MOTION_NAMES`; ``t_sep``,
     ``t_first_min_w1``, ``t_second_min_w1`` [s] float64, NaN when the event did not occur
     (module :mod:`flatspin_jax.batch.taylor`); ``n_steps`` Taylor steps; ``ok`` False if a cell
-    hit the step limit. ``compile_s`` [s] time spent tracing and compiling in this call,
-    ``elapsed_s`` [s] its wall time (both 0-ish when everything was resumed from files);
+    hit the step budget (then ``motion`` is ``unfinished``, -1: no class). ``compile_s``
+    [s] time spent tracing and compiling in this call, ``elapsed_s`` [s] its wall time
+    (both 0-ish when everything was resumed from files);
     ``n_cells`` = N; ``n_computed`` cells computed in this call (the rest were loaded);
     ``settings`` the dict written to ``settings.json``.
     """
@@ -129,7 +147,8 @@ class SweepResult(eqx.Module):
     settings: dict
 
     def counts(self) -> dict[str, int]:
-        """Cells per motion class name (every class present, zeros included)."""
+        """Cells per motion class name (every class present, zeros included), and the
+        ``unfinished`` cells apart."""
         return {name: int(np.count_nonzero(self.motion == code))
                 for code, name in MOTION_NAMES.items()}
 
@@ -256,19 +275,112 @@ def _write_chunk(out_dir, i, arrays, core_json, digest):
     os.replace(tmp, path)
 
 
+_CHUNK_KEYS = _FIELDS + ("torque", "cells", "settings", "settings_hash", "index")
+
+
 def _read_chunk(path):
-    """The chunk's arrays, or None if the file is unreadable (then it is recomputed)."""
+    """The chunk's arrays, or None if the file is unreadable (then it is recomputed).
+
+    Unreadable: any failure to open or decode it (a truncated or bit-flipped npz fails
+    the zip structure or a member's CRC-32: ``zipfile.BadZipFile``, ``zlib.error``,
+    ``ValueError`` ...) or a missing array; the caller checks the shapes."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, KeyError):
+            arrays = {k: z[k] for k in z.files}
+    except Exception:  # noqa: BLE001 - whatever is wrong with the file, it is redone
         return None
+    if not all(k in arrays for k in _CHUNK_KEYS):
+        return None
+    return arrays
+
+
+def _lock_info(path):
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, another user's
+        return True
+    return True
+
+
+def _acquire_lock(out_dir, digest):
+    """Create ``out_dir/sweep.lock`` or raise RuntimeError (module docstring)."""
+    import socket
+
+    path = os.path.join(out_dir, _LOCK)
+    me = {"host": socket.gethostname(), "pid": os.getpid(), "settings_hash": digest}
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            fd = None
+        if fd is None:
+            info = _lock_info(path)
+            if info is None:
+                # Being written right now, or left empty by a crash: wait for its writer.
+                time.sleep(0.2)
+                info = _lock_info(path)
+                if info is None and time.time() - _mtime(path) < 10.0:
+                    raise RuntimeError(
+                        f"out_dir {out_dir!r} is locked by another sweep ({path} is being "
+                        "written); wait for it or use another out_dir")
+            if info is not None:
+                pid, host = int(info.get("pid", -1)), info.get("host")
+                if host != me["host"] or _pid_alive(pid):
+                    raise RuntimeError(
+                        f"out_dir {out_dir!r} is in use by another sweep (pid {pid} on host "
+                        f"{host!r}, lock file {path}); wait for it to finish or use another "
+                        "out_dir (delete the lock file only if that process is gone)")
+            # Stale: its process is dead. Move it aside under a name of our own and check
+            # that what we moved is still that stale lock (a concurrent taker may have
+            # replaced it by its own live one: then put that back and refuse).
+            aside = f"{path}.stale{os.getpid()}"
+            try:
+                os.rename(path, aside)
+            except FileNotFoundError:
+                continue
+            moved = _lock_info(aside)
+            if moved is not None and info is not None and moved != info:
+                os.rename(aside, path)
+                raise RuntimeError(
+                    f"out_dir {out_dir!r} is in use by another sweep (pid "
+                    f"{moved.get('pid')} on host {moved.get('host')!r}, lock file {path})")
+            os.remove(aside)
+            continue
+        with os.fdopen(fd, "w") as f:
+            json.dump(me, f)
+        return path
+    raise RuntimeError(f"out_dir {out_dir!r}: could not take the lock {path}")
+
+
+def _mtime(path):
+    try:
+        return os.path.getmtime(path)
+    except OSError:
+        return 0.0
+
+
+def _release_lock(path):
+    info = _lock_info(path)
+    if info is not None and info.get("pid") == os.getpid():
+        try:
+            os.remove(path)
+        except FileNotFoundError:
+            pass
 
 
 def _write_csv(path, T, res, inertia=None, w0=None):
     """results.csv; per-cell inertias (columns A,B,C) and initial states (w10,w20,w30)
     are appended only when given per cell."""
-    names = np.array([MOTION_NAMES[int(c)] for c in range(len(MOTION_NAMES))])
     header, extra = _CSV_HEADER, []
     if inertia is not None:
         header += ",A,B,C"
@@ -280,12 +392,14 @@ def _write_csv(path, T, res, inertia=None, w0=None):
     tmp = path + f".tmp{os.getpid()}"
     with open(tmp, "w") as f:
         f.write(header + "\n")
-        for row, ex in zip(zip(*T.T.tolist(), names[res["motion"]].tolist(),
+        names = [MOTION_NAMES[c] for c in res["motion"].tolist()]
+        for row, ex in zip(zip(*T.T.tolist(), names,
                                res["t_sep"].tolist(), res["t_first_min_w1"].tolist(),
-                               res["n_steps"].tolist(), strict=True), extra, strict=True):
+                               res["n_steps"].tolist(), res["ok"].tolist(), strict=True),
+                           extra, strict=True):
             tail = "".join(f",{v!r}" for v in ex)
             f.write(f"{row[0]!r},{row[1]!r},{row[2]!r},{row[3]},{row[4]!r},{row[5]!r},"
-                    f"{int(row[6])}{tail}\n")
+                    f"{int(row[6])},{int(row[7])}{tail}\n")
     os.replace(tmp, path)
 
 
@@ -355,6 +469,7 @@ def run_sweep(
     dtype=None,
     tol: float | None = None,
     settings: dict | None = None,
+    max_steps: int = DEFAULT_MAX_STEPS,
 ) -> SweepResult:
     """Classify the recoveries of ``craft`` from ``omega0`` [rad/s] (one (3,) state, or
     (N, 3) per cell) under each constant body-fixed torque ``torques[i]`` [N m] (shape
@@ -369,12 +484,17 @@ def run_sweep(
     float64 (default, needs x64) or float32; ``tol`` the local Taylor tolerance (default
     1e-13 in float64, 1e-6 in float32). ``settings``: an optional JSON-serializable dict
     (e.g. the CLI's grid) recorded in ``settings.json`` and part of the resume check.
+    ``max_steps``: the Taylor-step budget per cell (:func:`~.taylor.classify_batch`); a
+    cell that spends it is ``unfinished``. Part of the resume check.
     Multi-device and multi-host use: module docstring.
     """
     t_start = time.perf_counter()
     c_start = _compile_seconds()
     T, inertia, w0, cs, te = _check_inputs(craft, omega0, torques, t_end, chunk_size, tol,
                                            settings)
+    if (isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer))
+            or not 0 < max_steps < 2**31):
+        raise ValueError(f"max_steps must be an int in [1, 2^31), got {max_steps!r}")
     per_craft, per_w0 = inertia.ndim == 2, w0.ndim == 2
     dt = _resolve_dtype(dtype)
     if tol is None:
@@ -388,7 +508,7 @@ def run_sweep(
     n = T.shape[0]
     devices = jax.local_devices()
     nd = len(devices)
-    nproc, pid = jax.process_count(), jax.process_index()
+    pid = jax.process_index()
     n_chunks = _ceil_div(n, _ceil_div(min(cs, n), nd) * nd)
     cs = _ceil_div(_ceil_div(n, n_chunks), nd) * nd  # as even as the chunk count allows
 
@@ -402,6 +522,7 @@ def run_sweep(
         "n_chunks": int(n_chunks),
         "N": int(n),
         "torques_sha256": _sha256(T),
+        "max_steps": int(max_steps),
         **extra,
     }
     core = _jsonable(core)
@@ -418,9 +539,30 @@ def run_sweep(
     }
     have = np.zeros(n_chunks, bool)
 
+    lock = None
     if out_dir is not None:
         out_dir = os.fspath(out_dir)
         os.makedirs(out_dir, exist_ok=True)
+        if pid == 0:
+            lock = _acquire_lock(out_dir, digest)
+    try:
+            return _run_locked(craft, T, inertia, w0, te, tol, dt, core, core_json, digest, out,
+                           have, out_dir, resume, progress, n_chunks, cs, devices,
+                           t_start, c_start, int(max_steps))
+    finally:
+        if lock is not None:
+            _release_lock(lock)
+
+
+def _run_locked(craft, T, inertia, w0, te, tol, dt, core, core_json, digest, out, have,
+                out_dir, resume, progress, n_chunks, cs, devices, t_start, c_start,
+                max_steps):
+    """The body of :func:`run_sweep` once the folder's lock is held."""
+    n = T.shape[0]
+    nd = len(devices)
+    nproc, pid = jax.process_count(), jax.process_index()
+    per_craft, per_w0 = inertia.ndim == 2, w0.ndim == 2
+    if out_dir is not None:
         if not resume:
             if pid == 0:
                 _clear(out_dir)
@@ -444,7 +586,7 @@ def run_sweep(
             c_i = _cells_craft(craft, n, idx) if per_craft else craft
             w_i = w0[idx] if per_w0 else w0
             r = classify_batch(c_i, w_i, rows, t_end=te, tol=tol, dtype=dt,
-                               devices=devices)
+                               devices=devices, max_steps=max_steps)
             for k in _FIELDS:
                 out[k][cells] = np.asarray(getattr(r, k))[:cells.size]
             have[i] = True
@@ -470,7 +612,9 @@ def run_sweep(
     meta = dict(core, settings_hash=digest, chunk_size=int(cs), n_devices=int(nd),
                 n_processes=int(nproc), flatspin_jax_version=_package_version(),
                 jax_version=jax.__version__, compile_s=float(compile_s),
-                elapsed_s=float(elapsed_s), n_computed=int(n_computed))
+                elapsed_s=float(elapsed_s), n_computed=int(n_computed),
+                counts=_count_names(out["motion"]),
+                n_unfinished=int(np.count_nonzero(~out["ok"])))
     if out_dir is not None and pid == 0:
         _write_csv(os.path.join(out_dir, "results.csv"), T, out,
                    inertia if per_craft else None, w0 if per_w0 else None)
@@ -479,12 +623,21 @@ def run_sweep(
                        n_cells=int(n), n_computed=int(n_computed), settings=meta)
 
 
+def _count_names(motion):
+    return {name: int(np.count_nonzero(motion == code)) for code, name in MOTION_NAMES.items()}
+
+
 def _check_folder(out_dir, core, digest, n_chunks, have, out):
     """Load the finished chunks of this sweep from ``out_dir``; raise on other settings."""
     spath = os.path.join(out_dir, "settings.json")
+    old = None
     if os.path.exists(spath):
-        with open(spath) as f:
-            old = json.load(f)
+        try:
+            with open(spath) as f:
+                old = json.load(f)
+        except (OSError, ValueError):
+            old = None  # damaged: the chunk files carry the settings too; rewritten at the end
+    if isinstance(old, dict):
         old_core = {k: v for k, v in old.items() if k not in _META}
         if old.get("settings_hash") != digest or old_core != core:
             raise _mismatch("settings.json", old_core, core)
@@ -503,6 +656,8 @@ def _check_folder(out_dir, core, digest, n_chunks, have, out):
         cells = np.arange(i, n, n_chunks)
         if not np.array_equal(z.get("cells"), cells):
             continue
+        if any(z[k].shape != cells.shape for k in _FIELDS):
+            continue  # damaged inside a readable file: recomputed
         for k in _FIELDS:
             out[k][cells] = z[k]
         have[i] = True

@@ -10,7 +10,26 @@ the craft and the state may be shared by the batch or vary per case):
   occurs before ``t_sep`` (or, without a crossing, before ``t_end``);
 * ``motion`` - the codes of :mod:`flatspin_jax.recovery.classify` (its ``motion_code_of``):
   no_recovery without a crossing, slow_recovery if the second w1 minimum precedes it,
-  fast_recovery otherwise.
+  fast_recovery otherwise; ``unfinished`` (code -1, not a class) where the lane stopped
+  before ``t_end`` without a crossing: its step budget ``max_steps`` or the loop's
+  ``max_iters`` ran out (``ok`` False). Such a cell is never given a class.
+
+**Torques with T1 < 0** are mapped into the papers' half-plane T1 >= 0 (001 sec. 3.1) by
+the rotation by pi about z, R = diag(-1, -1, 1). The Euler equations (000 eq. 1, with
+its eq. (1c) read as C w3' + (B - A) w1 w2 = T3)
+
+    A w1' = T1 - (C - B) w2 w3,   B w2' = T2 + (C - A) w1 w3,   C w3' = T3 - (B - A) w1 w2
+
+are invariant under (w1, w2, w3, T1, T2, T3) -> (-w1, -w2, w3, -T1, -T2, T3): the first two
+change sign on both sides, the third has w1 w2 unchanged. So the trajectory under (T, w0)
+is R times the trajectory under (R T, R w0): E, H^2 and dE_sep (squares of the rates) are
+the same at every instant, so t_sep is too, and the motion class is defined on the mirror
+(the paper's rule counts the minima of w1 for T1 > 0, i.e. of the rate about the axis
+the torque recovers to; for T1 < 0 that is -w1, whose minima are the maxima of w1). Rows
+with T1 < 0 are therefore run as (R T, R w0) (a flat spin w0 = (0, 0, W) is its own
+mirror): ``motion`` and ``t_sep`` are those of the original torque; ``t_first_min_w1``
+and ``t_second_min_w1`` are then the times of the minima of -w1 (the maxima of w1).
+:func:`half_plane` is the map.
 
 These are the rules of :func:`flatspin_jax.recovery.events.recovery_metrics` with
 :func:`flatspin_jax.recovery.classify.motion_code` (the diffrax reference, which stays the
@@ -78,18 +97,28 @@ from jax import lax
 from jaxtyping import ArrayLike
 
 from ..physics.body import Spacecraft
-from ..recovery.classify import motion_code_of
+from ..recovery.classify import UNFINISHED, motion_code_of
 from ..recovery.crossings import dip_screen, first_root, hermite_extremum
 
-__all__ = ["TaylorResult", "classify_batch", "taylor_order", "batch_inputs"]
+__all__ = ["TaylorResult", "classify_batch", "taylor_order", "batch_inputs", "half_plane",
+           "DEFAULT_MAX_STEPS"]
+
+#: Default Taylor-step budget per case. The paper-craft zone map (T1 in [1, 40], T2 in
+#: [-40, 40] N m, 5 rpm, 200 s) needs at most a few thousand steps per cell (the divergent
+#: quadrant, whose rates grow all the way to t_end, is the longest); a case that needs
+#: more than this is a runaway (e.g. a horizon far past the spin-up) and is reported
+#: ``unfinished`` instead of holding its lane for ever.
+DEFAULT_MAX_STEPS = 1_000_000
 
 
 class TaylorResult(eqx.Module):
     """Per-case results of :func:`classify_batch` (numpy arrays of shape (N,)).
 
-    ``motion`` int32 codes (0 no, 1 fast, 2 slow recovery); times [s], NaN when the event
-    did not occur before the lane stopped (module docstring); ``n_steps`` Taylor steps
-    taken; ``ok`` False if the lane hit ``max_steps`` before finishing.
+    ``motion`` int32 codes (0 no, 1 fast, 2 slow recovery, -1 ``unfinished``: no class);
+    times [s], NaN when the event did not occur before the lane stopped (module
+    docstring); ``n_steps`` Taylor steps taken; ``ok`` True where the lane finished (a
+    crossing, or ``t_end`` reached), False where its step budget ``max_steps`` or the
+    loop's ``max_iters`` ran out first (then ``motion`` is ``unfinished``, ``t_sep`` NaN).
     """
 
     motion: np.ndarray
@@ -248,10 +277,13 @@ def _unpack(Z, W):
 # -- the lock-step lanes -----------------------------------------------------------------
 
 
-def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters):
+def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters,
+               max_steps):
     """Integrate all cases (m1c.. of shape (Ncell,), rad/s^2) on ``lanes`` lock-step lanes.
 
-    Returns per-case arrays: minima count, crossing flag, ok, steps, and the records
+    A lane stops at its crossing, at ``t_end`` or after ``max_steps`` steps (then its
+    case is not ok). Returns per-case arrays: minima count, crossing flag, ok, steps, and
+    the records
     (Z, W at the start of the step, end time) of the steps holding the first two w1
     minima and the crossing.
     """
@@ -354,7 +386,8 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
         new["n_min"] = n_min
         new["found"] = st["found"] | down
         new["n_steps"] = st["n_steps"] + act.astype(i32)
-        new["act"] = act & ~down & ~last
+        # The step budget: a lane that spent it stops unfinished (ok False at harvest).
+        new["act"] = act & ~down & ~last & (new["n_steps"] < max_steps)
         # A stopped lane keeps (Zp, Wp) = the start of its last step: for a crossing,
         # the record it is located in.
         new["Zp"] = jnp.where(act, st["Z"], st["Zp"])
@@ -369,7 +402,10 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
         idx = jnp.where(fin, st["cell"], ncell)  # out of range: dropped
         out = dict(out)
         t_stop = jnp.imag(st["W"])
-        src = dict(st, ok=True, rsZ=st["Zp"], rsW=st["Wp"], rsT=t_stop,
+        # Finished = a crossing or the horizon reached (the last step lands on t_end
+        # exactly); a lane stopped by its step budget has neither.
+        ok = st["found"] | (t_stop >= t_end)
+        src = dict(st, ok=ok, rsZ=st["Zp"], rsW=st["Wp"], rsT=t_stop,
                    rsL=jnp.imag(st["Wp"]), rsH=st["sH"])
         for key in out:
             out[key] = out[key].at[idx].set(src[key], mode="drop")
@@ -409,10 +445,12 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, 
     return out, it
 
 
-@partial(jax.jit, static_argnames=("order", "tol", "lanes", "refill_every", "max_iters"))
-def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters):
+@partial(jax.jit, static_argnames=("order", "tol", "lanes", "refill_every", "max_iters",
+                                   "max_steps"))
+def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, *, order, tol, lanes, refill_every, max_iters,
+               max_steps):
     out, it = _run_lanes(m1c, m2c, m3c, w0, k, t_end, order=order, tol=tol, lanes=lanes,
-                         refill_every=refill_every, max_iters=max_iters)
+                         refill_every=refill_every, max_iters=max_iters, max_steps=max_steps)
     return out, it[None]
 
 
@@ -492,6 +530,7 @@ def classify_batch(
     lanes: int | None = None,
     refill_every: int = 8,
     max_iters: int = 10_000_000,
+    max_steps: int = DEFAULT_MAX_STEPS,
     minima_times: bool = True,
     schedule: str | None = "auto",
     devices=None,
@@ -509,7 +548,10 @@ def classify_batch(
     ``tol``: local Taylor tolerance (default 1e-13 in float64, 1e-6 in float32); ``order``
     overrides the Jorba-Zou order. ``lanes`` cases run in lock-step per device (None:
     N per device / 8, clipped to [256, 2048]) and finished lanes are refilled every
-    ``refill_every`` steps; ``max_iters`` bounds the lock-step iterations per device.
+    ``refill_every`` steps; ``max_iters`` bounds the lock-step iterations per device and
+    ``max_steps`` the Taylor steps per case: a case cut off by either is ``unfinished``
+    (``ok`` False, module docstring), never a class. Rows with T1 < 0 are run as their
+    mirror (:func:`half_plane`, module docstring).
     ``minima_times=False`` skips locating the w1 minima (they are then only used where
     they decide the class). ``schedule="auto"`` starts the cases expected to run
     longest first (see :func:`_schedule`), ``None`` keeps the input order; it changes
@@ -522,8 +564,15 @@ def classify_batch(
     if torques.ndim != 2 or torques.shape[1] != 3:
         raise ValueError(f"torques must have shape (N, 3), got {torques.shape}")
     inertia, w0_np, n = batch_inputs(craft, omega0, torques)
+    _check_finite("torques", torques)
+    _check_finite("omega0", w0_np)
+    _check_finite("craft inertia (A, B, C)", inertia)
+    for name, v in (("max_steps", max_steps), ("max_iters", max_iters)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 < v < 2**31:
+            raise ValueError(f"{name} must be an int in [1, 2^31), got {v!r}")
     if torques.shape[0] != n:
         torques = np.broadcast_to(torques, (n, 3))
+    torques, w0_np, _ = half_plane(torques, w0_np)
     if dtype is None:
         dtype = jnp.result_type(float)
     dtype = jnp.dtype(dtype)
@@ -559,7 +608,8 @@ def classify_batch(
     if lanes is None:  # measured on the 128^2 and 256^2 zone maps (2-core CPU)
         lanes = int(min(2048, max(256, 1 << max(0, (per // 8).bit_length() - 1))))
     kw = dict(order=order, tol=float(tol), lanes=int(max(1, min(lanes, per))),
-              refill_every=int(refill_every), max_iters=int(max_iters))
+              refill_every=int(refill_every), max_iters=int(max_iters),
+              max_steps=int(max_steps))
     # Queue order: expected-longest first (so no long case starts late and idles the
     # other lanes at the end), then dealt round-robin to the devices so each gets the
     # same mix. src[pos] = the case at queue position pos (padding repeats the last).
@@ -627,8 +677,40 @@ def classify_batch(
     t2_rule = np.where(np.isfinite(t2), t2,
                        np.where((n_min >= 2) & ~same2, out["r2H"], nan))
     motion = np.asarray(motion_code_of(found, t_sep, t2_rule))
+    # A lane cut off by a budget has no class (its crossing may still be ahead).
+    motion = np.where(out["ok"], motion, UNFINISHED)
     return TaylorResult(motion=motion.astype(np.int32), t_sep=t_sep, t_first_min_w1=t1,
                         t_second_min_w1=t2, n_steps=out["n_steps"], ok=out["ok"])
+
+
+def half_plane(torques, omega0):
+    """Map the rows with T1 < 0 into the half-plane T1 >= 0 by the rotation by pi about z
+    (module docstring): (T1, T2, T3) -> (-T1, -T2, T3) and (w1, w2, w3) -> (-w1, -w2, w3).
+
+    ``torques`` (N, 3) [N m]; ``omega0`` (3,) or (N, 3) [rad/s]. Returns (torques,
+    omega0, flipped): new arrays (the inputs are not modified), omega0 per case (N, 3)
+    only where a mirrored row changes it (a state with w1 = w2 = 0 is its own mirror),
+    ``flipped`` (N,) bool the rows that were mapped.
+    """
+    T = np.array(torques, dtype=np.float64)
+    w0 = np.asarray(omega0, dtype=np.float64)
+    flip = T[:, 0] < 0
+    if not flip.any():
+        return T, w0, flip
+    T[flip, :2] *= -1.0
+    if w0.ndim == 2 or w0[0] != 0 or w0[1] != 0:
+        w0 = np.array(np.broadcast_to(w0, T.shape))
+        w0[flip, :2] *= -1.0
+    return T, w0, flip
+
+
+def _check_finite(name, x):
+    x = np.asarray(x)
+    if not np.all(np.isfinite(x)):
+        bad = np.argwhere(~np.isfinite(x))[0]
+        where = f" at row {int(bad[0])}" if x.ndim == 2 else ""
+        raise ValueError(f"{name} must be finite, got {x[tuple(bad)]}{where}"
+                         + (f": {x[bad[0]].tolist()}" if x.ndim == 2 else ""))
 
 
 def batch_inputs(craft, omega0, torques):

@@ -18,7 +18,21 @@ over 0 <= t <= t_end [s], and the no-recovery class is split as the paper does:
   later than ``t_end`` (near the axes it takes > 300 s, 001 Fig. 4b), so these cells are
   neither periodic nor divergent and are reported apart. A longer ``t_end`` shrinks them;
 * ``fast_recovery`` / ``slow_recovery`` as in :mod:`flatspin_jax.recovery.classify` (crossing
-  before / after the second w1 minimum; 001 sec. 3.4, Table 2).
+  before / after the second w1 minimum; 001 sec. 3.4, Table 2);
+* ``unfinished`` (code -1) - not a zone: the batch engine stopped the cell before
+  ``t_end`` without a crossing (its step budget, :mod:`flatspin_jax.batch.taylor`), so it
+  has no class; counted apart and never merged into a zone.
+
+**T1 < 0.** The paper's plane is T1 >= 0 (001 sec. 3.1). A torque with T1 < 0 is the
+mirror, under the rotation by pi about z, of (-T1, -T2, T3) from (-w1, -w2, w3) (the
+Euler equations are invariant, :mod:`flatspin_jax.batch.taylor`), so its zone is that of
+its mirror: the engine runs the mirror, and the split below reads the mirrored T2 (for a
+flat spin (-10, -10) N m is divergent like (10, 10) N m).
+
+**Size guard.** A grid or list whose arrays would need more than :data:`MAX_CELL_BYTES`
+(:data:`BYTES_PER_CELL` per cell: torques, mu, the per-cell results and the CSV rows as
+Python objects while ``results.csv`` is written) is refused with a ValueError stating the
+estimate, before anything is allocated; split such a study into several folders.
 
 The normalized plane of 001 sec. 3.1 (and eq. 47) is mu_j = m_j / Omega0^2 [-] with
 m_j = T_j / I_j [rad/s^2] and Omega0 = |H0| / C [rad/s] (= w3(0) for a pure flat spin).
@@ -37,11 +51,12 @@ from typing import NamedTuple
 import numpy as np
 
 from ..physics.body import Spacecraft
-from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, NO_RECOVERY, SLOW_RECOVERY
+from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, NO_RECOVERY, SLOW_RECOVERY, UNFINISHED
 
 __all__ = [
     "NO_RECOVERY_DIVERGENT", "FAST_RECOVERY", "SLOW_RECOVERY", "NO_RECOVERY_PERIODIC",
-    "NO_RECOVERY_PENDING", "ZONE_NAMES", "TorqueGrid", "ZoneResult", "ZoneMap",
+    "NO_RECOVERY_PENDING", "UNFINISHED", "ZONE_NAMES", "ZONE_ORDER", "MAX_CELL_BYTES",
+    "BYTES_PER_CELL", "TorqueGrid", "ZoneResult", "ZoneMap",
     "spin_rate", "torque_to_mu", "mu_to_torque", "torque_grid", "t_star", "split_zones",
     "classify_points", "zone_map",
 ]
@@ -57,10 +72,29 @@ ZONE_NAMES = {
     SLOW_RECOVERY: MOTION_NAMES[SLOW_RECOVERY],
     NO_RECOVERY_PERIODIC: "no_recovery_periodic",
     NO_RECOVERY_PENDING: "no_recovery_pending",
+    UNFINISHED: MOTION_NAMES[UNFINISHED],
 }
-#: Order used in counts, legends and summaries.
+#: Order used in counts, legends and summaries (``unfinished`` last, counted apart).
 ZONE_ORDER = (FAST_RECOVERY, SLOW_RECOVERY, NO_RECOVERY_DIVERGENT, NO_RECOVERY_PERIODIC,
-              NO_RECOVERY_PENDING)
+              NO_RECOVERY_PENDING, UNFINISHED)
+
+#: Refuse grids and lists above this many bytes of per-cell arrays (module docstring).
+MAX_CELL_BYTES = 4 * 2**30
+#: Bytes per cell while a map is held and written: torques, mirrored torques and mu
+#: (3 x 3 float64 = 72), the engine's per-cell results and zones (~50), and results.csv's
+#: rows built as Python lists (3 float objects + a name + 3 more fields, ~280).
+BYTES_PER_CELL = 400
+
+
+def check_size(n_cells: int, what: str) -> None:
+    """Raise ValueError if ``n_cells`` cells would need more than :data:`MAX_CELL_BYTES`."""
+    need = int(n_cells) * BYTES_PER_CELL
+    if need > MAX_CELL_BYTES:
+        raise ValueError(
+            f"{what}: {int(n_cells):,} cells would need about {need / 2**30:.1f} GiB of "
+            f"per-cell arrays ({BYTES_PER_CELL} B per cell), more than the "
+            f"{MAX_CELL_BYTES / 2**30:.0f} GiB allowed (zonemap.MAX_CELL_BYTES); use a "
+            "coarser grid or split the range")
 
 
 # -- the normalized plane ----------------------------------------------------------------
@@ -103,6 +137,7 @@ def torque_grid(t1_range, t2_range, n1: int, n2: int) -> TorqueGrid:
     n1, n2 = int(n1), int(n2)
     if n1 < 2 or n2 < 2:
         raise ValueError(f"grid needs >= 2 points per axis, got {n1} x {n2}")
+    check_size(n1 * n2, f"grid {n1} x {n2}")
     for name, (lo, hi) in (("t1_range", t1_range), ("t2_range", t2_range)):
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ValueError(f"{name} needs finite LO < HI, got ({lo}, {hi})")
@@ -126,13 +161,18 @@ def t_star(craft: Spacecraft, omega0) -> float:
 
 
 def split_zones(motion, torques, omega0) -> np.ndarray:
-    """Zone codes (module docstring) from motion codes (N,) and torques (N, 3) [N m]."""
+    """Zone codes (module docstring) from motion codes (N,) and torques (N, 3) [N m].
+
+    Rows with T1 < 0 are split as their mirror (-T1, -T2, T3) (module docstring); an
+    ``unfinished`` motion stays ``unfinished``."""
     motion = np.asarray(motion)
     T = np.asarray(torques, dtype=np.float64)
     w3 = float(np.asarray(omega0, dtype=np.float64)[2])
     none = motion == NO_RECOVERY
     single = (T[:, 2] == 0) & ((T[:, 0] == 0) | (T[:, 1] == 0))
-    spin_up = T[:, 1] * w3 > 0
+    # The mirror keeps w3 and flips T2 with T1.
+    t2 = np.where(T[:, 0] < 0, -T[:, 1], T[:, 1])
+    spin_up = t2 * w3 > 0
     zone = motion.astype(np.int32).copy()
     zone[none & single] = NO_RECOVERY_PERIODIC
     zone[none & ~single & spin_up] = NO_RECOVERY_DIVERGENT
@@ -154,7 +194,7 @@ def _bucket(n: int) -> int:
 
 
 def _engine(craft, omega0, torques, *, t_end, out_dir=None, resume=True, progress=False,
-            dtype=None, tol=None, settings=None) -> dict:
+            dtype=None, tol=None, settings=None, max_steps=None) -> dict:
     """The one adapter to the batch engine :func:`flatspin_jax.batch.sweep.run_sweep`.
 
     Without ``out_dir`` a list is padded (copies of its last torque) to a multiple of 256
@@ -169,8 +209,9 @@ def _engine(craft, omega0, torques, *, t_end, out_dir=None, resume=True, progres
     rows = torques
     if out_dir is None and n % 256:
         rows = np.concatenate([torques, np.repeat(torques[-1:], _bucket(n) - n, axis=0)])
+    kw = {} if max_steps is None else {"max_steps": max_steps}
     r = run_sweep(craft, omega0, rows, t_end=t_end, out_dir=out_dir, resume=resume,
-                  progress=progress, dtype=dtype, tol=tol, settings=settings)
+                  progress=progress, dtype=dtype, tol=tol, settings=settings, **kw)
     return dict(motion=np.asarray(r.motion)[:n], t_sep=np.asarray(r.t_sep)[:n],
                 n_steps=np.asarray(r.n_steps)[:n], ok=np.asarray(r.ok)[:n],
                 compile_s=float(r.compile_s), elapsed_s=float(r.elapsed_s))
@@ -183,7 +224,8 @@ def _engine(craft, omega0, torques, *, t_end, out_dir=None, resume=True, progres
 class ZoneResult:
     """Zones of a list of torques: ``torques`` (N, 3) [N m], ``zone`` (N,) zone codes,
     ``motion`` (N,) motion codes, ``t_sep`` (N,) [s] (NaN without a crossing),
-    ``n_steps``, ``ok``; ``mu`` (N, 3) normalized torques [-]; ``T_star`` [N m],
+    ``n_steps``, ``ok`` (False: ``unfinished``, zone and motion -1); ``mu`` (N, 3)
+    normalized torques [-]; ``T_star`` [N m],
     ``Omega0`` [rad/s]; ``compile_s``, ``elapsed_s`` [s] of the engine call."""
 
     torques: np.ndarray
@@ -228,20 +270,25 @@ def _settings(craft, omega0, t_end, extra) -> dict:
 
 def classify_points(craft: Spacecraft, omega0, torques, *, t_end: float = 200.0,
                     out_dir=None, resume: bool = True, progress: bool = False, dtype=None,
-                    tol=None, settings: dict | None = None) -> ZoneResult:
+                    tol=None, settings: dict | None = None,
+                    max_steps: int | None = None) -> ZoneResult:
     """Zones of a list of torques [N m] (shape (N, 2) or (N, 3); T3 = 0 if absent) from
-    ``omega0`` [rad/s] over 0 <= t <= ``t_end`` [s], in input order (001 sec. 3)."""
+    ``omega0`` [rad/s] over 0 <= t <= ``t_end`` [s], in input order (001 sec. 3); rows
+    with T1 < 0 as their mirror (module docstring). ``max_steps``: the Taylor-step budget
+    per cell (None: the engine's default); a cell that spends it is ``unfinished``."""
     T = np.atleast_2d(np.asarray(torques, dtype=np.float64))
     if T.ndim != 2 or T.shape[1] not in (2, 3) or T.shape[0] == 0:
         raise ValueError(f"torques must have shape (N, 2) or (N, 3), N >= 1; got {T.shape}")
     if not np.all(np.isfinite(T)):
         raise ValueError("torques must be finite")
+    check_size(T.shape[0], f"{T.shape[0]} torques")
     if T.shape[1] == 2:
         T = np.concatenate([T, np.zeros((T.shape[0], 1))], axis=1)
     if not (math.isfinite(t_end) and t_end > 0):
         raise ValueError(f"t_end must be positive [s], got {t_end}")
     r = _engine(craft, omega0, T, t_end=t_end, out_dir=out_dir, resume=resume,
-                progress=progress, dtype=dtype, tol=tol, settings=settings)
+                progress=progress, dtype=dtype, tol=tol, settings=settings,
+                max_steps=max_steps)
     st = _settings(craft, omega0, t_end, settings or {})
     return ZoneResult(torques=T, zone=split_zones(r["motion"], T, omega0), motion=r["motion"],
                       t_sep=r["t_sep"], n_steps=r["n_steps"], ok=r["ok"],
@@ -252,7 +299,8 @@ def classify_points(craft: Spacecraft, omega0, torques, *, t_end: float = 200.0,
 
 def zone_map(craft: Spacecraft, omega0, *, t1_range=(1.0, 40.0), t2_range=(-40.0, 40.0),
              grid=(128, 128), t_end: float = 200.0, out_dir=None, resume: bool = True,
-             progress: bool = False, dtype=None, tol=None) -> ZoneMap:
+             progress: bool = False, dtype=None, tol=None,
+             max_steps: int | None = None) -> ZoneMap:
     """The zone map of 001 Fig. 2 on a (T1, T2) grid [N m] (``grid`` = n or (n1, n2)),
     T1 > 0 as in the paper (001 sec. 3.1), T3 = 0, horizon ``t_end`` [s]."""
     n1, n2 = (grid, grid) if np.ndim(grid) == 0 else grid
@@ -262,6 +310,7 @@ def zone_map(craft: Spacecraft, omega0, *, t1_range=(1.0, 40.0), t2_range=(-40.0
     extra = {"grid": [int(n1), int(n2)], "t1_range": [float(x) for x in t1_range],
              "t2_range": [float(x) for x in t2_range]}
     r = classify_points(craft, omega0, g.torques, t_end=t_end, out_dir=out_dir,
-                        resume=resume, progress=progress, dtype=dtype, tol=tol, settings=extra)
+                        resume=resume, progress=progress, dtype=dtype, tol=tol, settings=extra,
+                        max_steps=max_steps)
     return ZoneMap(**{k: getattr(r, k) for k in ZoneResult.__dataclass_fields__},
                    t1=g.t1, t2=g.t2)

@@ -1,4 +1,4 @@
-"""Motion classes of a recovery (001 sec. 3, DESIGN.md).
+"""Motion classes of a recovery (001 sec. 3; the rule below is this package's reading of it).
 
 * ``no_recovery`` - dE_sep stays > 0 over the horizon (periodic on the torque axes,
   divergent spin-up about z in the first quadrant, 001 Fig. 3);
@@ -27,12 +27,16 @@ from jaxtyping import Array
 if TYPE_CHECKING:  # the batch engine imports this module without diffrax
     from .events import RecoveryMetrics
 
-__all__ = ["NO_RECOVERY", "FAST_RECOVERY", "SLOW_RECOVERY", "MOTION_NAMES", "motion_code",
-           "motion_code_of", "motion_name", "is_fast", "is_slow", "is_recovered"]
+__all__ = ["NO_RECOVERY", "FAST_RECOVERY", "SLOW_RECOVERY", "UNFINISHED", "MOTION_NAMES",
+           "motion_code", "motion_code_of", "motion_name", "is_fast", "is_slow", "is_recovered"]
 
 NO_RECOVERY, FAST_RECOVERY, SLOW_RECOVERY = 0, 1, 2
+#: Not a class: the code of a result whose solve stopped before its horizon (a step or
+#: iteration budget of the batch engine), so the class is unknown. :func:`motion_code_of`
+#: never returns it; the batch engine sets it where its ``ok`` flag is False.
+UNFINISHED = -1
 MOTION_NAMES = {NO_RECOVERY: "no_recovery", FAST_RECOVERY: "fast_recovery",
-                SLOW_RECOVERY: "slow_recovery"}
+                SLOW_RECOVERY: "slow_recovery", UNFINISHED: "unfinished"}
 
 
 def motion_code_of(recovered, t_sep, t_second_min_w1) -> Array:

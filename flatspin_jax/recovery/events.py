@@ -1,6 +1,6 @@
 """Recovery events and metrics of one trajectory, each differentiable.
 
-Events are zeros of real-valued condition functions g(omega) (DESIGN.md):
+Events are zeros of real-valued condition functions g(omega):
 
 ==================  =========================================  ==========================
 event               condition g                                sign change
@@ -24,6 +24,23 @@ whose value is t_r and whose derivative is the implicit-function-theorem derivat
 -(dg/dtheta)/(dg/dt). Several events therefore come from a single solve, each with
 correct gradients under ``grad``, ``jacfwd`` (with ``adjoint=diffrax.ForwardMode()``) and
 ``vmap``. An event not found within the horizon is NaN with ``found = False``.
+
+**No event, no gradient.** A metric whose event did not occur is NaN, and so is its
+derivative: :func:`metrics_from_trajectory` adds to each such field dE_max_end times a
+mask that is 0 where its event was found and NaN where not (:func:`nan_unless`), so
+``jax.grad`` of ``t_sep`` or ``dE_max_final`` without a crossing is NaN, not the 0.0 that
+a bare ``jnp.where(found, x, nan)`` gives (an optimizer would read 0.0 as a flat optimum).
+Where the event occurs the mask is exactly 0.0: values and derivatives are unchanged. The
+mask is per trajectory, so under ``vmap`` only the lanes without the event get NaN
+derivatives; under ``grad`` of one field and under ``jacfwd`` the always-defined fields
+(``dE_max_initial``, ``dE_max_end``) and the fields of events that did occur keep finite
+derivatives. A zero cotangent sent to a masked field does not remove its NaN (0 x NaN =
+NaN): ``jnp.where(m.recovered, m.t_sep, 0.0)`` and ``jax.jacrev`` of a stack of fields
+(each row sends zeros to the other fields) are NaN wherever a masked field's event is
+missing. A consumer that selects on the found flags itself and wants the plain derivative
+0 there uses ``metrics_from_trajectory(..., nan_gradients=False)``, as :mod:`.margins`
+does; :func:`find_event` keeps the plain ``where`` for the same reason (its callers
+select on ``found``).
 
 Asymptotic metrics (after recovery, 001 secs. 4-5): with w1 ~ m1 (t - t_s) + periodic and
 dE_max(t) oscillating about dE_max(inf) with amplitude ~1/w1, both estimators remove the
@@ -62,7 +79,28 @@ __all__ = [
     "metrics_from_trajectory",
     "find_event",
     "EventTime",
+    "nan_unless",
+    "with_nan_gradients",
 ]
+
+
+def nan_unless(found: ArrayLike, x: ArrayLike, anchor: ArrayLike) -> Array:
+    """``x`` where ``found``, else NaN - with a NaN derivative there too.
+
+    ``where(found, x, 0) + anchor * where(found, 0, nan)``. ``anchor`` is a finite scalar
+    that depends differentiably on every input (the metrics use dE_max_end, the energy at
+    the end of the solve). Found: ``x + anchor * 0 = x`` and the derivative
+    ``dx + d(anchor) * 0 = dx``, both exactly. Not found: the value is NaN and so is the
+    derivative ``d(anchor) * nan`` under ``grad`` (the cotangent reaches the inputs through
+    the anchor: a plain ``where(found, x, nan)`` sends them 0, and so would a NaN factor on
+    ``x``, whose own derivative is 0 where no event was located), ``jacfwd`` and ``jvp``.
+    ``found`` is boolean, a constant of the differentiation.
+    """
+    found = jnp.asarray(found)
+    x = jnp.asarray(x)
+    mask = jnp.where(found, jnp.zeros((), x.dtype), jnp.full((), jnp.nan, x.dtype))
+    return jnp.where(found, x, jnp.zeros((), x.dtype)) + jnp.asarray(anchor, x.dtype) * mask
+
 
 class EventTime(eqx.Module):
     """A located event: time [s] (NaN if not found), found flag, index of its step."""
@@ -211,11 +249,43 @@ def _safe_div(num, den, ok):
     return jnp.where(ok, num / jnp.where(ok, den, 1.0), jnp.nan)
 
 
+def with_nan_gradients(m: RecoveryMetrics) -> RecoveryMetrics:
+    """``m`` with every event-dependent field passed through :func:`nan_unless` (module
+    docstring): NaN value and NaN derivative where its event did not occur."""
+    found_min1 = jnp.isfinite(jax.lax.stop_gradient(m.t_first_min_w1))
+    found_min2 = jnp.isfinite(jax.lax.stop_gradient(m.t_second_min_w1))
+    found_w3 = jnp.isfinite(jax.lax.stop_gradient(m.t_w3_zero))
+    found_w2 = jnp.isfinite(jax.lax.stop_gradient(m.t_w2_zero))
+    found_ts = jnp.isfinite(jax.lax.stop_gradient(m.t_s))
+    rec = m.recovered
+    a = m.dE_max_end
+
+    def nu(found, x):
+        return nan_unless(found, x, a)
+
+    return eqx.tree_at(
+        lambda r: (r.t_first_min_w1, r.w1_first_min, r.t_second_min_w1, r.t_sep, r.w1_at_sep,
+                   r.t_w3_zero, r.t_w2_zero, r.t_s, r.dE_max_final, r.dE_max_final_spread),
+        m,
+        (nu(found_min1, m.t_first_min_w1), nu(found_min1, m.w1_first_min),
+         nu(found_min2, m.t_second_min_w1), nu(rec, m.t_sep), nu(rec, m.w1_at_sep),
+         nu(found_w3, m.t_w3_zero), nu(found_w2, m.t_w2_zero), nu(found_ts, m.t_s),
+         nu(rec, m.dE_max_final), nu(rec, m.dE_max_final_spread)),
+    )
+
+
 @eqx.filter_jit
 def metrics_from_trajectory(
-    craft: Spacecraft, traj: Trajectory, *, tail_fraction: float = 0.3, tail_samples: int = 768
+    craft: Spacecraft, traj: Trajectory, *, tail_fraction: float = 0.3, tail_samples: int = 768,
+    nan_gradients: bool = True,
 ) -> RecoveryMetrics:
-    """Events and asymptotic metrics of a solved trajectory (module docstring)."""
+    """Events and asymptotic metrics of a solved trajectory (module docstring).
+
+    ``nan_gradients`` (default True): the fields of events that did not occur have NaN
+    derivatives as well as NaN values (:func:`with_nan_gradients`); False keeps the plain
+    ``where`` (derivative 0 there), for callers that select on ``found`` themselves and
+    would otherwise pick up ``0 x NaN`` from the unselected side.
+    """
     inertia, torque = traj.inertia, traj.torque
     m = torque / inertia
     k1, k2, k3 = craft.k1, craft.k2, craft.k3
@@ -282,7 +352,7 @@ def metrics_from_trajectory(
 
     ok = traj.ok & craft.is_valid() & (delta_E_sep(craft, traj.ys[0]) > 0)
 
-    return RecoveryMetrics(
+    out = RecoveryMetrics(
         t_first_min_w1=first_min.t,
         w1_first_min=value_at(first_min),
         t_second_min_w1=second_min.t,
@@ -299,6 +369,7 @@ def metrics_from_trajectory(
         n_steps=traj.n_steps,
         ok=ok,
     )
+    return with_nan_gradients(out) if nan_gradients else out
 
 
 def recovery_metrics(

@@ -15,7 +15,7 @@ from ..physics.body import Spacecraft
 from ..physics.dynamics import euler_rates
 from .classify import is_fast
 from .crossings import bisect_sign, hermite_extremum
-from .events import find_event, metrics_from_trajectory
+from .events import find_event, metrics_from_trajectory, with_nan_gradients
 from .simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
 
 __all__ = ["RecoveryMargins", "recovery_margins"]
@@ -172,8 +172,11 @@ def recovery_margins(craft: Spacecraft, omega0, torque, *, t_end=200.0, options=
 @eqx.filter_jit
 def _recovery_margins(craft, omega0, torque, t_end, options):
     traj = simulate(craft, omega0, torque, t_end=t_end, options=options)
-    metrics = metrics_from_trajectory(craft, traj)
+    # The margins select on the events' found flags themselves: they read the plain
+    # metrics (no 0 x NaN from an unselected side), the caller gets the NaN-gradient ones.
+    metrics = metrics_from_trajectory(craft, traj, nan_gradients=False)
     margin, t_m = _margins_from_trajectory(craft, traj, metrics)
+    metrics = with_nan_gradients(metrics)
     return RecoveryMargins(fast_margin=margin, w1_first_min=metrics.w1_first_min,
                            t_fast_margin=t_m, metrics=metrics)
 

@@ -1,0 +1,305 @@
+"""Bad input and edge cases of the batch engine, the sweep folder and the event gradients:
+each ends in a ValueError / RuntimeError naming the value, or in an explicit flag in the
+result (``unfinished``, ``ok`` False, NaN with a NaN gradient), never in a traceback or a
+number presented as valid.
+
+Every engine call with a step budget has 256 cells (the 16 x 16 paper-craft grid, or a list
+padded to 256 by :mod:`flatspin_jax.batch.zonemap`) and ``max_steps=50``, so that lane loop
+compiles once for the file. 50 steps: the fast recoveries of this grid cross within ~30
+steps, the slow ones and the no-recovery cells need hundreds (measured: at most 942 on the
+default budget), so the budget cuts off a mix of cells while leaving classes elsewhere.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from reference import PAPER_INERTIA, euler_rhs, reference_events
+from scipy.integrate import solve_ivp
+
+from flatspin_jax.batch import zonemap
+from flatspin_jax.batch.sweep import run_sweep
+from flatspin_jax.batch.taylor import classify_batch, half_plane
+from flatspin_jax.physics.body import Spacecraft
+from flatspin_jax.physics.states import flat_spin
+from flatspin_jax.recovery.classify import MOTION_NAMES, UNFINISHED
+from flatspin_jax.recovery.events import recovery_metrics
+
+CRAFT = Spacecraft(*PAPER_INERTIA)
+W0 = np.asarray(flat_spin(spin_rpm=5.0))
+BUDGET = 50
+
+
+def _grid16():
+    T1, T2 = np.meshgrid(np.linspace(1.0, 40.0, 16), np.linspace(-40.0, 40.0, 16),
+                         indexing="ij")
+    return np.stack([T1.ravel(), T2.ravel(), np.zeros(T1.size)], axis=1)
+
+
+G16 = _grid16()
+
+
+@pytest.fixture(scope="module")
+def full():
+    """The 16 x 16 grid on the default step budget (nothing unfinished)."""
+    return classify_batch(CRAFT, W0, G16)
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    """A finished sweep folder of the grid on the 50-step budget."""
+    out = tmp_path_factory.mktemp("sweep")
+    r = run_sweep(CRAFT, W0, G16, out_dir=out, max_steps=BUDGET)
+    return out, r
+
+
+def _dead_pid():
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def _write_lock(out, pid, host=None):
+    with open(os.path.join(out, "sweep.lock"), "w") as f:
+        json.dump({"host": host or socket.gethostname(), "pid": pid, "settings_hash": "x"}, f)
+
+
+# -- the table ---------------------------------------------------------------------------------
+# Each case: (id, action(ctx) -> result, expected) with expected either
+# ("raises", exception type, regex the message must match) or ("flag", check(result, ctx)).
+
+
+def _unfinished_batch(ctx):
+    return classify_batch(CRAFT, W0, G16, max_steps=BUDGET)
+
+
+def _check_unfinished_batch(r, ctx):
+    full = ctx["full"]
+    cut = ~r.ok
+    assert 0 < cut.sum() < G16.shape[0]  # a real mix
+    assert np.all(r.motion[cut] == UNFINISHED) and np.all(np.isnan(r.t_sep[cut]))
+    assert np.all(r.n_steps[cut] == BUDGET)
+    # The cells that finished have the class and crossing of the full-budget run.
+    np.testing.assert_array_equal(r.motion[~cut], full.motion[~cut])
+    np.testing.assert_array_equal(r.t_sep[~cut], full.t_sep[~cut])
+
+
+def _check_unfinished_zones(z, ctx):
+    cut = ~z.ok
+    assert cut.any()
+    assert [z.names()[i] for i in np.nonzero(cut)[0]] == ["unfinished"] * int(cut.sum())
+    assert z.counts()["unfinished"] == int(cut.sum())
+    assert sum(z.counts().values()) == G16.shape[0]  # counted once, apart from the zones
+
+
+def _check_unfinished_folder(r, ctx):
+    out, res = ctx["folder"]
+    cut = ~res.ok
+    assert cut.any() and res.counts()["unfinished"] == int(cut.sum())
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["motion"] == "unfinished" for row in rows] == cut.tolist()
+    assert [row["ok"] for row in rows] == ["0" if c else "1" for c in cut]
+    s = json.loads((out / "settings.json").read_text())
+    assert s["n_unfinished"] == int(cut.sum()) and s["counts"]["unfinished"] == int(cut.sum())
+    assert s["max_steps"] == BUDGET
+
+
+def _resume(ctx, **kw):
+    out, _ = ctx["folder"]
+    return run_sweep(CRAFT, W0, G16, out_dir=out, max_steps=kw.pop("max_steps", BUDGET), **kw)
+
+
+def _stale_lock(ctx):
+    out, _ = ctx["folder"]
+    _write_lock(out, _dead_pid())
+    return _resume(ctx)
+
+
+def _check_stale_taken(r, ctx):
+    out, res = ctx["folder"]
+    assert r.n_computed == 0 and not (out / "sweep.lock").exists()
+    np.testing.assert_array_equal(r.motion, res.motion)
+
+
+def _live_lock(ctx, host=None):
+    out, _ = ctx["folder"]
+    _write_lock(out, os.getppid(), host)  # the test runner's parent: alive
+    try:
+        return _resume(ctx)
+    finally:
+        os.remove(out / "sweep.lock")
+
+
+def _damaged_settings(ctx):
+    out, _ = ctx["folder"]
+    (out / "settings.json").write_text('{"craft": {"A": 2')  # truncated
+    return _resume(ctx)
+
+
+def _check_resumed(r, ctx):
+    _, res = ctx["folder"]
+    assert r.n_computed == 0
+    np.testing.assert_array_equal(r.motion, res.motion)
+    json.loads((ctx["folder"][0] / "settings.json").read_text())  # rewritten, valid
+
+
+def _mirror_points(ctx):
+    pts = np.array([[-10.0, -10.0], [10.0, 10.0], [-10.0, 10.0], [10.0, -10.0],
+                    [-5.0, 0.0], [5.0, 0.0], [-20.0, 0.0], [20.0, 0.0], [-0.0, 12.0]])
+    return zonemap.classify_points(CRAFT, W0, pts)
+
+
+def _check_mirror(z, ctx):
+    names = z.names()
+    # (T1, T2) and (-T1, -T2) from a flat spin: the same zone, motion and crossing.
+    for i in (0, 2, 4, 6):
+        assert names[i] == names[i + 1], (z.torques[i], names[i], names[i + 1])
+        assert z.motion[i] == z.motion[i + 1]
+        np.testing.assert_array_equal(z.t_sep[i], z.t_sep[i + 1])  # NaN == NaN here
+    assert names[:4] == ["no_recovery_divergent"] * 2 + ["fast_recovery"] * 2
+    assert names[4:8] == ["no_recovery_periodic"] * 2 + ["fast_recovery"] * 2
+    assert names[8] == "no_recovery_periodic"  # -0.0 is on the T2 axis, not mirrored
+
+
+TABLE = [
+    ("nan torque", lambda c: classify_batch(CRAFT, W0, [[1.0, 0, 0], [math.nan, 0, 0]]),
+     ("raises", ValueError, r"torques must be finite, got nan at row 1")),
+    ("inf state", lambda c: classify_batch(CRAFT, [0.0, 0.0, math.inf], G16[:4]),
+     ("raises", ValueError, r"omega0 must be finite, got inf")),
+    ("nan inertia", lambda c: classify_batch(Spacecraft(200.0, math.nan, 400.0), W0, G16[:4]),
+     ("raises", ValueError, r"inertia.*finite, got nan")),
+    ("zero budget", lambda c: classify_batch(CRAFT, W0, G16[:4], max_steps=0),
+     ("raises", ValueError, r"max_steps must be an int.*got 0")),
+    ("float budget", lambda c: run_sweep(CRAFT, W0, G16[:4], max_steps=2.5),
+     ("raises", ValueError, r"max_steps must be an int.*got 2.5")),
+    ("budget spent: batch", _unfinished_batch, ("flag", _check_unfinished_batch)),
+    ("budget spent: zones",
+     lambda c: zonemap.classify_points(CRAFT, W0, G16, max_steps=BUDGET),
+     ("flag", _check_unfinished_zones)),
+    ("budget spent: csv/json", lambda c: None, ("flag", _check_unfinished_folder)),
+    ("grid too large", lambda c: zonemap.torque_grid((1.0, 40.0), (-40.0, 40.0), 10**5, 10**5),
+     ("raises", ValueError, r"grid 100000 x 100000: 10,000,000,000 cells would need about "
+                            r"3725\.3 GiB")),
+    ("list too large", lambda c: zonemap.classify_points(
+        CRAFT, W0, np.broadcast_to([1.0, 1.0], (11_000_000, 2))),
+     ("raises", ValueError, r"11000000 torques: 11,000,000 cells would need about 4\.1 GiB")),
+    ("T1 < 0 mirrored", _mirror_points, ("flag", _check_mirror)),
+    ("settings differ: t_end", lambda c: _resume(c, t_end=150.0),
+     ("raises", ValueError, r"t_end: 200\.0 in the folder vs 150\.0 now")),
+    ("settings differ: budget", lambda c: _resume(c, max_steps=60),
+     ("raises", ValueError, r"max_steps: 50 in the folder vs 60 now")),
+    ("folder in use", _live_lock,
+     ("raises", RuntimeError, rf"out_dir '.*sweep\d*' is in use by another sweep \(pid "
+                              rf"{os.getppid()} ")),
+    ("folder in use, other host", lambda c: _live_lock(c, host="elsewhere"),
+     ("raises", RuntimeError, r"in use by another sweep .* on host 'elsewhere'")),
+    ("stale lock of a dead pid", _stale_lock, ("flag", _check_stale_taken)),
+    ("damaged settings.json", _damaged_settings, ("flag", _check_resumed)),
+]
+
+
+@pytest.mark.parametrize("action, expected", [t[1:] for t in TABLE], ids=[t[0] for t in TABLE])
+def test_failure_table(action, expected, full, folder):
+    ctx = {"full": full, "folder": folder}
+    if expected[0] == "raises":
+        with pytest.raises(expected[1], match=expected[2]):
+            action(ctx)
+    else:
+        expected[1](action(ctx), ctx)
+
+
+# -- T1 < 0: the mirror against an independent reference -----------------------------------------
+
+
+def test_half_plane_mirror_against_dop853():
+    """The symmetry (w1, w2, w3, T1, T2, T3) -> (-w1, -w2, w3, -T1, -T2, T3) of the Euler
+    equations (batch/taylor.py) checked on the scipy reference, then the engine's mapped
+    t_sep against the reference crossing of the unmapped torque. Tolerances: the two
+    DOP853 solves (rtol 1e-12) agree to ~1e-10 relative in the rates over 60 s; the
+    engine's t_sep against DOP853 agrees to ~1e-9 s (tests/test_border.py); 1e-7 s leaves
+    two orders of margin and fails on any sign slip (which moves t_sep by seconds)."""
+    w0 = np.array([0.01, -0.02, 0.5])
+    T = np.array([-10.0, 10.0, 0.3])
+    Tm, wm, flip = half_plane(T[None], w0)
+    assert flip.tolist() == [True]
+    np.testing.assert_array_equal(Tm[0], [10.0, -10.0, 0.3])
+    np.testing.assert_array_equal(wm[0], [-0.01, 0.02, 0.5])
+    ts = np.linspace(0.0, 60.0, 241)
+    kw = dict(method="DOP853", rtol=1e-12, atol=1e-14, t_eval=ts)
+    a = solve_ivp(euler_rhs, (0, 60), w0, args=(*PAPER_INERTIA, *T), **kw).y
+    b = solve_ivp(euler_rhs, (0, 60), wm[0], args=(*PAPER_INERTIA, *Tm[0]), **kw).y
+    np.testing.assert_allclose(a, np.array([-b[0], -b[1], b[2]]), rtol=0, atol=1e-9)
+    ref = reference_events(PAPER_INERTIA, w0, T)  # the unmapped torque, its own events
+    # Row 0 the original, row 1 its mirror written out (torque and state).
+    r = classify_batch(CRAFT, np.stack([w0, wm[0]]), np.stack([T, Tm[0]]), minima_times=False)
+    assert np.isfinite(ref.t_sep)
+    assert abs(r.t_sep[0] - ref.t_sep) < 1e-7
+    assert r.t_sep[0] == r.t_sep[1] and r.motion[0] == r.motion[1]
+
+
+# -- gradients where the event does not occur ----------------------------------------------------
+
+T_NONE = [(5.0, 0.0, 0.0), (10.0, 10.0, 0.0)]  # below T* on the axis; divergent quadrant
+T_FOUND = (10.0, -10.0, 0.0)  # fast recovery (001 sec. 4)
+
+
+def _grads(T):
+    def f(name):
+        return jax.grad(lambda t: getattr(recovery_metrics(CRAFT, W0, t), name))(T)
+
+    return jnp.stack([f("t_sep"), f("dE_max_final"), f("dE_max_end"), f("t_first_min_w1")])
+
+
+_lane_grads = jax.jit(jax.vmap(_grads))
+
+
+@pytest.fixture(scope="module")
+def lane_grads():
+    """Per-lane gradients [d/dT1, d/dT2, d/dT3] of t_sep, dE_max_final, dE_max_end and
+    t_first_min_w1 for the three torques, one vmapped batch (one compile)."""
+    return np.asarray(_lane_grads(jnp.asarray(T_NONE + [T_FOUND])))
+
+
+def test_grad_is_nan_where_the_event_does_not_occur(lane_grads):
+    for lane in range(len(T_NONE)):
+        g = lane_grads[lane]
+        assert np.all(np.isnan(g[0])) and np.all(np.isnan(g[1])), (T_NONE[lane], g)
+        # Always-defined fields and events that did occur keep finite derivatives.
+        assert np.all(np.isfinite(g[2])) and np.all(np.isfinite(g[3])), (T_NONE[lane], g)
+    # The lane with a crossing in the same batch: finite (no NaN across lanes).
+    assert np.all(np.isfinite(lane_grads[-1]))
+
+
+def test_grad_where_found_equals_central_differences(lane_grads):
+    """Central differences at h = 1e-4 N m: the step of tests/test_gradients.py (1e-5 x
+    10 N m), whose measured error there is <= 2e-5 relative; rtol 1e-4 as there."""
+    h = 1e-4
+
+    def value(T):
+        m = recovery_metrics(CRAFT, W0, jnp.asarray(T, dtype=jnp.float64))
+        return np.array([float(m.t_sep), float(m.dE_max_final)])
+
+    T0 = np.asarray(T_FOUND)
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = h
+        fd = (value(T0 + e) - value(T0 - e)) / (2 * h)
+        np.testing.assert_allclose(lane_grads[-1][:2, j], fd, rtol=1e-4, atol=1e-6,
+                                   err_msg=f"d/dT{j + 1}")
+
+
+def test_motion_names_keep_the_class_codes():
+    assert MOTION_NAMES[0] == "no_recovery" and MOTION_NAMES[1] == "fast_recovery"
+    assert MOTION_NAMES[2] == "slow_recovery" and MOTION_NAMES[UNFINISHED] == "unfinished"
+    assert UNFINISHED not in (0, 1, 2) and zonemap.ZONE_NAMES[UNFINISHED] == "unfinished"
