@@ -682,7 +682,7 @@ def cmd_zones(args) -> int:
                                  t2_range=tuple(args.t2_range), grid=(n1, n2),
                                  t_end=args.t_end, out_dir=args.out,
                                  progress=not args.json and sys.stderr.isatty())
-    except ValueError as err:  # e.g. --out holds a sweep of other settings
+    except (ValueError, RuntimeError) as err:  # other settings in --out, or a held lock
         raise CLIError(str(err).splitlines()[0]) from None
     counts = r.counts()
     total = sum(counts.values())

@@ -44,6 +44,7 @@ import numpy as np
 
 from ..physics.body import Spacecraft, coast_nutation_angle, delta_E_max, delta_E_sep, h_squared
 from ..physics.torque import G0, Face, Thruster
+from ..recovery.attitude import simulate_attitude
 from ..recovery.evaluate import EVALUATION_OPTIONS, as_inertia, map_padded
 from ..recovery.events import find_event
 from ..recovery.simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
@@ -147,7 +148,8 @@ def _burn_metrics(craft, omega0, torque, nu_max, t_end, options):
 def burn_trajectory(craft: Spacecraft, omega0, torque, t_off, *, t_end, n: int = 2000,
                     options=None) -> dict:
     """A burn with ``torque`` [N m] on 0 <= t <= ``t_off`` [s] and torque-free coasting on
-    t_off < t <= ``t_end`` [s] (two solves), sampled at n times, for plotting.
+    t_off < t <= ``t_end`` [s], sampled at n times, for plotting: the burn-then-coast solve
+    of :func:`flatspin_jax.recovery.attitude.simulate_attitude` (split at the cut-off).
 
     Returns times (n,) [s], omegas (n, 3) [rad/s], dE_max (n,) [N m], nutation_x_deg (n,)
     (angle between H and the x axis, either end), t_off, torque.
@@ -159,18 +161,11 @@ def burn_trajectory(craft: Spacecraft, omega0, torque, t_off, *, t_end, n: int =
                          f"t_end={t_end}")
     opts = DEFAULT_OPTIONS if options is None else options
     T = jnp.asarray(torque, dtype=jnp.result_type(float))
-    burn = simulate(craft, omega0, T, t_end=t_off, options=opts)
-    w_off = burn.evaluate(burn.t_end)
-    coast_len = max(t_end - t_off, 1e-9)  # a zero-length coast still needs t1 > t0
-    coast = simulate(craft, w_off, jnp.zeros_like(T), t_end=coast_len, options=opts)
-    if not (bool(burn.ok) and bool(coast.ok)):
+    att = simulate_attitude(craft, omega0, T, t_end=t_end, n=n, torque_off=t_off,
+                            options=opts)
+    if not bool(att.ok):
         raise ValueError("the solver failed (raise options.max_steps?)")
-    ts = np.linspace(0.0, t_end, n)
-    on = ts <= t_off
-    w = np.empty((n, 3))
-    w[on] = np.asarray(jax.vmap(burn.evaluate)(jnp.asarray(ts[on])))
-    w[~on] = np.asarray(jax.vmap(coast.evaluate)(jnp.minimum(jnp.asarray(ts[~on]) - t_off,
-                                                             coast_len)))
+    ts, w = np.asarray(att.ts), np.asarray(att.omegas)
     A = float(craft.A)
     h = np.sqrt(np.asarray(h_squared(craft, jnp.asarray(w))))
     nut = np.degrees(np.arccos(np.clip(A * np.abs(w[:, 0]) / h, 0.0, 1.0)))
