@@ -13,7 +13,12 @@ Subcommands
 ``demo``      the papers' craft at 5 rpm: T1*, then the recoveries of 001 Table 1, figures
 ``zones``     the zone map of 001 Fig. 2 over a (T1, T2) grid, or the zones of listed torques
 
-Bad input exits with status 2 and one line on stderr naming the bad value.
+Bad input exits with status 2 and one line on stderr naming the bad value, before any
+work starts: types and finiteness of every number, output folders and figure paths
+(created or probed first), and plausible magnitudes - inertias and rates that float64
+carries, a normalised torque mu = |T_j|/(I_j Omega0^2) (001 eq. 47) neither above
+MU_MAX nor, for ``simulate``, so small that its events are solver noise, and a zone run
+whose cells would spend the whole Taylor-step budget (``zones --max-steps``).
 
 Compilation cache: the command keeps JAX's persistent compilation cache in
 ``$XDG_CACHE_HOME/flatspin_jax`` (default ``~/.cache/flatspin_jax``), so a second run
@@ -54,6 +59,138 @@ def _finite_float(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
     return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+# -- output paths, checked before any work ----------------------------------------------
+
+_PLOT_FORMATS = {"", ".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif",
+                 ".tiff", ".webp", ".pgf", ".raw", ".rgba"}
+
+
+def _probe_writable(flag: str, folder: str, shown: str):
+    # os.access says yes to root on a read-only mount and knows nothing of /proc: a real
+    # file created and removed is the only answer that matches what the write will meet.
+    import tempfile
+
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".flatspin-probe-"):
+            pass
+    except OSError as err:
+        raise CLIError(f"{flag} {shown!r}: cannot write there: "
+                       f"{err.strerror or err}") from None
+
+
+def check_out_dir(flag: str, path: str | None):
+    """Make sure output folder ``path`` exists (created now) and takes files, before any
+    work starts: a run of minutes must not end in a failed write."""
+    if path is None:
+        return
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise CLIError(f"{flag} {path!r} is a file, not a folder")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as err:
+        raise CLIError(f"{flag} {path!r}: cannot create the folder: "
+                       f"{err.strerror or err}") from None
+    _probe_writable(flag, path, path)
+
+
+def check_out_file(flag: str, path: str | None):
+    """Make sure figure ``path`` can be written (its folder exists and takes files, the
+    name is not a folder, matplotlib knows the extension) before any work starts."""
+    if path is None:
+        return
+    if os.path.isdir(path):
+        raise CLIError(f"{flag} {path!r} is a folder, not a file name")
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in _PLOT_FORMATS:
+        raise CLIError(f"{flag} {path!r}: unknown figure format {ext!r} (use .png, .pdf or "
+                       ".svg)")
+    folder = os.path.dirname(path) or "."
+    if not os.path.isdir(folder):
+        raise CLIError(f"{flag} {path!r}: folder {folder!r} does not exist")
+    _probe_writable(flag, folder, path)
+
+
+# -- plausible magnitudes ------------------------------------------------------------------
+
+#: Relative tolerance of the float64 solves (recovery.simulate.SolverOptions).
+SOLVER_RTOL = 1e-10
+#: The torque's effect over the horizon, mu Omega0 t_end (the rate change it builds up,
+#: relative to Omega0; mu = max_j |T_j| / (I_j Omega0^2), 001 eq. 47), must exceed the
+#: solver's relative error by this factor. Measured on the paper craft at 5 rpm, T2 = 0:
+#: the first w1 minimum is off by ~2.7 s x rtol / (mu Omega0 t_end) (1e-6 N m: 1.4e-4 s,
+#: 1e-7 N m: 1.3e-3 s, 1e-12 N m: 2.3 s against 15.588 s); 1e4 x rtol keeps event times
+#: within ~3e-4 s, below the float32 figure of SolverOptions.
+NOISE_FACTOR = 1e4
+#: Above this mu the torque alone reaches the spin rate in 1e-6 of a spin radian: the
+#: spin no longer matters (no flat-spin recovery to study) and the rates the torque builds
+#: over the horizon leave any sensible range.
+MU_MAX = 1e6
+#: The fewest Taylor steps per radian of spin the batch engine took over 200 s on the paper
+#: craft (5, 20, 50 rpm; the least, 0.17, on a torque too small to recover; cells that
+#: oscillate need up to ~9): a lower bound of the cost of a cell that does not recover.
+MIN_STEPS_PER_RADIAN = 0.15
+
+
+def _spin_of(craft, omega0) -> float:
+    import numpy as np
+
+    inertia = np.array([float(craft.A), float(craft.B), float(craft.C)])
+    return float(np.linalg.norm(inertia * np.asarray(omega0, dtype=float)) / inertia[2])
+
+
+def check_torque_scale(craft, omega0, torques, t_end: float, what: str, *,
+                       resolve: bool = False):
+    """Refuse torques [N m] (rows of ``torques``) whose normalised size mu = max_j |T_j| /
+    (I_j Omega0^2) (001 eq. 47) is implausible: above :data:`MU_MAX`, or (``resolve``:
+    events of one solve are reported) so small that the events would be solver noise
+    (:data:`NOISE_FACTOR`). ``what(i)`` names row i in the message."""
+    import numpy as np
+
+    Om = _spin_of(craft, omega0)
+    inertia = np.array([float(craft.A), float(craft.B), float(craft.C)])
+    T = np.atleast_2d(np.asarray(torques, dtype=float))
+    with np.errstate(over="ignore"):
+        mu = np.max(np.abs(T) / (inertia[: T.shape[1]] * Om**2), axis=1)
+    big = np.nonzero(~(mu <= MU_MAX))[0]
+    if big.size:
+        i = int(big[0])
+        raise CLIError(f"{what(i)}: normalised torque mu = |T_j|/(I_j Omega0^2) = "
+                       f"{mu[i]:.3g} is above {MU_MAX:g} (the torque would reach the spin rate "
+                       "in under 1e-6 rad of spin: not a flat-spin recovery)")
+    if resolve:
+        w = np.asarray(omega0, dtype=float)
+        nutation = float(np.hypot(w[0], w[1]) / Om)  # a torque-free signal of its own
+        signal = np.maximum(mu * Om * t_end, nutation)
+        small = np.nonzero(signal < NOISE_FACTOR * SOLVER_RTOL)[0]
+        if small.size:
+            i = int(small[0])
+            raise CLIError(f"{what(i)}: too small to resolve: the rate change it builds over "
+                           f"the horizon, mu Omega0 t_end = {signal[i]:.3g} of Omega0, is below "
+                           f"{NOISE_FACTOR:g} x the solver's rtol {SOLVER_RTOL:g}, so the "
+                           "events would be solver noise")
+
+
+def check_cell_cost(craft, omega0, t_end: float, max_steps: int):
+    """Refuse a zone run whose cells that do not recover would spend the whole Taylor-step
+    budget: at least :data:`MIN_STEPS_PER_RADIAN` x Omega0 t_end steps each."""
+    need = MIN_STEPS_PER_RADIAN * _spin_of(craft, omega0) * t_end
+    if need > max_steps:
+        raise CLIError(f"Omega0 t_end = {need / MIN_STEPS_PER_RADIAN:.3g} rad of spin needs at "
+                       f"least {need:.3g} Taylor steps per cell that does not recover, more "
+                       f"than the budget --max-steps {max_steps}: lower --spin-rpm or "
+                       "--t-end (or raise --max-steps)")
 
 
 def _add_body_args(p):
@@ -181,6 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE",
                    help="zone-map figure (PNG; default zones.png in the current folder "
                         "or in --out)")
+    p.add_argument("--max-steps", type=_positive_int, metavar="N",
+                   help="Taylor-step budget per cell; a cell that spends it is counted "
+                        "'unfinished' (default 1000000)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     return parser
 
@@ -233,8 +373,15 @@ def _craft_and_state(args):
             raise CLIError("--spin-rpm: spin rate is zero: there is no flat spin to recover")
         omega0 = flat_spin(spin_rpm=abs(rpm), axis=1 if rpm > 0 else -1)
         label = f"pure flat spin {abs(rpm):g} rpm about {'+' if rpm > 0 else '-'}z"
-    from .physics.body import delta_E_sep
+    from .physics.body import delta_E_sep, energy, h_squared
 
+    flag = "--omega0" if args.omega0 is not None else "--spin-rpm"
+    H2, E = float(h_squared(craft, omega0)), float(energy(craft, omega0))
+    if not (math.isfinite(H2) and math.isfinite(E)) or H2 < 1e-250:
+        # Past these H^2 = sum (I_j w_j)^2 overflows or flushes to zero and every invariant
+        # (dE_sep, dE_max) is inf or 0 / 0: a wrong reason would follow.
+        raise CLIError(f"{flag}: the rates and inertias give H^2 = {H2:.3g} (N m s)^2, "
+                       "outside what float64 can carry: scale the spin or the inertias")
     if not float(delta_E_sep(craft, omega0)) > 0:
         raise CLIError(
             "initial state is not a spin about the major axis z (dE_sep = H^2/2B - E <= 0): "
@@ -315,11 +462,17 @@ _EVENT_KEYS = ["t_first_min_w1", "w1_first_min", "t_sep", "w1_at_sep", "t_w3_zer
                "t_w2_zero", "t_s", "dE_max_initial", "dE_max_final"]
 
 
+#: The largest step buffer of one simulate solve, and the horizon [s] at which the t^2
+#: growth of :func:`_options_for` reaches it (200 s x sqrt(MAX_SOLVE_STEPS / 8192)).
+MAX_SOLVE_STEPS = 2_000_000
+MAX_T_END = 200.0 * math.sqrt(MAX_SOLVE_STEPS / 8192)
+
+
 def _options_for(t_end: float):
     from .recovery.simulate import SolverOptions
 
     # Steps grow ~ t^2 after recovery (w1 grows linearly, the nutation frequency with it).
-    steps = int(min(2_000_000, 8192 * max(1.0, (t_end / 200.0) ** 2)))
+    steps = int(min(MAX_SOLVE_STEPS, 8192 * max(1.0, (t_end / 200.0) ** 2)))
     return SolverOptions(max_steps=steps)
 
 
@@ -416,7 +569,15 @@ def cmd_simulate(args) -> int:
     torque = _torque_arg(args.torque)
     if not args.t_end > 0:
         raise CLIError(f"--t-end must be positive [s], got {args.t_end:g}")
+    if args.t_end > MAX_T_END:
+        # Past it a recovered run would spend the whole step buffer (minutes) and fail.
+        raise CLIError(f"--t-end {args.t_end:g} s: above {MAX_T_END:.0f} s one solve needs "
+                       f"more than {MAX_SOLVE_STEPS:,} steps (they grow ~ t^2 after a recovery)")
     craft, omega0, label = _craft_and_state(args)
+    check_torque_scale(craft, omega0, torque[None], args.t_end,
+                       lambda i: "--torque ({:g}, {:g}, {:g}) N m".format(*map(float, torque)),
+                       resolve=True)
+    check_out_file("--plot", args.plot)
     p, m, traj = simulate_report(craft, omega0, torque, args.t_end)
     if args.plot:
         _plot(traj, craft, p, args.plot, "Recovery under T = ({:g}, {:g}, {:g}) N m".format(
@@ -436,6 +597,10 @@ def cmd_optimize(args) -> int:
     from .design import min_torque_search, residual_search
 
     craft, omega0, label = _craft_and_state(args)
+    check_out_file("--plot", args.plot)
+    if args.objective == "residual" and args.magnitude > 0:
+        check_torque_scale(craft, omega0, [[args.magnitude] * 3], DEFAULT_T_END,
+                           lambda i: f"--magnitude {args.magnitude:g} N m")
     verbose = not (args.quiet or args.json)
     t0 = time.perf_counter()
     if args.objective == "residual":
@@ -549,6 +714,7 @@ def cmd_design(args) -> int:
                  cone_half_angle_deg=cfg.cone_deg, isp=cfg.isp_s)
     except (OSError, ValueError, TypeError) as err:
         raise CLIError(f"design: {err}") from None
+    check_out_dir("--out", args.out)
     report = run_design(cfg, args.out, progress=not (args.quiet or args.json))
     _emit(args, report, design_lines(report))
     return 0
@@ -561,6 +727,7 @@ def cmd_reproduce(args) -> int:
     from .reproduce.report import run_reproduction
 
     papers = ("000", "001", "beyond") if args.paper == "all" else (args.paper,)
+    check_out_dir("--out", args.out)
     r = run_reproduction(papers, args.out, quick=args.quick, progress=not args.json,
                          only=set(args.only) if args.only else None)
     if args.only and not r["items"]:
@@ -585,7 +752,7 @@ def cmd_reproduce(args) -> int:
 
 def cmd_demo(args) -> int:
     craft, omega0, label = _craft_and_state(args)
-    os.makedirs(args.out, exist_ok=True)
+    check_out_dir("--out", args.out)
     crit = critical_report(craft, omega0)
     lines = _critical_lines(crit, label, args.inertia) + [""]
     runs = {}
@@ -648,7 +815,7 @@ def _read_points(path: str):
 def _zones_settings(args, grid) -> dict:
     return {"inertia": list(args.inertia), "spin_rpm": args.spin_rpm, "grid": grid,
             "t1_range": list(args.t1_range), "t2_range": list(args.t2_range),
-            "t_end": args.t_end}
+            "t_end": args.t_end, "max_steps": args.max_steps}
 
 
 def cmd_zones(args) -> int:
@@ -670,17 +837,33 @@ def cmd_zones(args) -> int:
     points = _read_points(args.points) if args.points else None
     args.omega0 = None
     craft, omega0, label = _craft_and_state(args)
+    if points is not None:
+        check_torque_scale(craft, omega0, points, args.t_end,
+                           lambda i: f"--points: line {i + 2} (T = " +
+                           ", ".join(f"{x:g}" for x in points[i]) + " N m)")
+    else:
+        corners = [[t1, t2, 0.0] for t1 in args.t1_range for t2 in args.t2_range]
+        check_torque_scale(craft, omega0, corners, args.t_end,
+                           lambda i: "--t1-range/--t2-range corner T = ({:g}, {:g}) N m".format(
+                               *corners[i][:2]))
+    from .batch.taylor import DEFAULT_MAX_STEPS
+
+    check_cell_cost(craft, omega0, args.t_end, args.max_steps or DEFAULT_MAX_STEPS)
+    check_out_dir("--out", args.out)
+    if points is None:
+        check_out_file("--plot", args.plot or os.path.join(args.out or ".", "zones.png"))
 
     from .batch import zonemap
 
     try:
         if points is not None:
             r = zonemap.classify_points(craft, omega0, points, t_end=args.t_end,
-                                        out_dir=args.out)
+                                        out_dir=args.out, max_steps=args.max_steps)
         else:
             r = zonemap.zone_map(craft, omega0, t1_range=tuple(args.t1_range),
                                  t2_range=tuple(args.t2_range), grid=(n1, n2),
                                  t_end=args.t_end, out_dir=args.out,
+                                 max_steps=args.max_steps,
                                  progress=not args.json and sys.stderr.isatty())
     except (ValueError, RuntimeError) as err:  # other settings in --out, or a held lock
         raise CLIError(str(err).splitlines()[0]) from None
@@ -720,6 +903,12 @@ def cmd_zones(args) -> int:
     ]
     for name, n in counts.items():
         lines.append(f"  {name:<22} {n:>8d}  {100.0 * n / max(total, 1):5.1f} %")
+    n_unfinished = counts.get("unfinished", 0)
+    if n_unfinished:
+        # Counted in the table too; on its own line because these cells have no zone.
+        lines.append(f"  UNFINISHED: {n_unfinished} cells spent their step budget "
+                     f"(--max-steps {args.max_steps or DEFAULT_MAX_STEPS}) before t_end: "
+                     "no zone for them")
     if points is not None:
         lines.append("  cells:")
         for T, name, ts in zip(r.torques, r.names(), r.t_sep, strict=True):

@@ -27,11 +27,13 @@ import pytest
 from reference import PAPER_INERTIA, euler_rhs, reference_events
 from scipy.integrate import solve_ivp
 
+from flatspin_jax import cli
+from flatspin_jax.app.design_job import DesignConfig
 from flatspin_jax.batch import zonemap
 from flatspin_jax.batch.sweep import run_sweep
 from flatspin_jax.batch.taylor import classify_batch, half_plane
 from flatspin_jax.physics.body import Spacecraft
-from flatspin_jax.physics.states import flat_spin
+from flatspin_jax.physics.states import explicit_state, flat_spin
 from flatspin_jax.recovery.classify import MOTION_NAMES, UNFINISHED
 from flatspin_jax.recovery.events import recovery_metrics
 
@@ -172,6 +174,10 @@ def _check_mirror(z, ctx):
     assert names[8] == "no_recovery_periodic"  # -0.0 is on the T2 axis, not mirrored
 
 
+def _assert(ok):
+    assert ok
+
+
 TABLE = [
     ("nan torque", lambda c: classify_batch(CRAFT, W0, [[1.0, 0, 0], [math.nan, 0, 0]]),
      ("raises", ValueError, r"torques must be finite, got nan at row 1")),
@@ -206,7 +212,219 @@ TABLE = [
      ("raises", RuntimeError, r"in use by another sweep .* on host 'elsewhere'")),
     ("stale lock of a dead pid", _stale_lock, ("flag", _check_stale_taken)),
     ("damaged settings.json", _damaged_settings, ("flag", _check_resumed)),
+    # -- the Python API: types, finiteness and representable magnitudes, before any work --
+    ("DesignConfig force_n=True", lambda c: DesignConfig(force_n=True),
+     ("raises", ValueError, r"force_n must be a number, got True \(bool\)")),
+    ("DesignConfig spin_rpm=True", lambda c: DesignConfig(spin_rpm=True),
+     ("raises", ValueError, r"spin_rpm must be a number, got True")),
+    ("DesignConfig cone_deg='30'", lambda c: DesignConfig(cone_deg="30"),
+     ("raises", ValueError, r"cone_deg must be a number, got '30' \(str\)")),
+    ("DesignConfig cone_deg=None", lambda c: DesignConfig(cone_deg=None),
+     ("raises", ValueError, r"cone_deg must be a number, got None")),
+    ("DesignConfig inertia=5", lambda c: DesignConfig(inertia=5),
+     ("raises", ValueError, r"inertia needs 3 finite numbers, got 5")),
+    ("DesignConfig inertia with a bool", lambda c: DesignConfig(inertia=(200.0, True, 400.0)),
+     ("raises", ValueError, r"inertia needs 3 finite numbers, got \(200\.0, True, 400\.0\)")),
+    ("DesignConfig position nan", lambda c: DesignConfig(position_m=(0.0, 0.0, math.nan)),
+     ("raises", ValueError, r"position_m needs 3 finite numbers")),
+    ("DesignConfig t_end inf", lambda c: DesignConfig(t_end_s=math.inf),
+     ("raises", ValueError, r"t_end_s must be finite, got inf")),
+    ("DesignConfig robust_samples=True", lambda c: DesignConfig(robust_samples=True),
+     ("raises", ValueError, r"robust_samples must be an integer, got True")),
+    ("DesignConfig robust_samples=2.5", lambda c: DesignConfig(robust_samples=2.5),
+     ("raises", ValueError, r"robust_samples must be an integer, got 2\.5")),
+    ("DesignConfig landscape_n=True", lambda c: DesignConfig(landscape_n=True),
+     ("raises", ValueError, r"landscape_n must be an integer, got True")),
+    ("DesignConfig seed=-1", lambda c: DesignConfig(seed=-1),
+     ("raises", ValueError, r"seed must be an integer >= 0, got -1")),
+    ("DesignConfig pareto=1", lambda c: DesignConfig(pareto=1),
+     ("raises", ValueError, r"pareto must be true or false, got 1")),
+    ("DesignConfig zero direction", lambda c: DesignConfig(nominal_direction=(0, 0, 0)),
+     ("raises", ValueError, r"nominal_direction is the zero vector")),
+    ("DesignConfig numpy numbers accepted",
+     lambda c: DesignConfig(force_n=np.float64(20.0), robust_samples=np.int64(4)),
+     ("flag", lambda cfg, c: _assert(cfg.robust_samples == 4 and cfg.force_n == 20.0))),
+    ("Spacecraft 1e300", lambda c: Spacecraft(1e300, 2e300, 2.5e300),
+     ("raises", ValueError, r"inertia A = 1e\+300 kg m\^2 is outside the range "
+                            r"\[1\.2e-77, 1\.2e\+77\]")),
+    ("Spacecraft 1e-300", lambda c: Spacecraft(1e-300, 2e-300, 2.5e-300),
+     ("raises", ValueError, r"inertia A = 1e-300 kg m\^2 is outside the range")),
+    ("Spacecraft float32 1e10", lambda c: Spacecraft(*np.float32([1e10, 2e10, 2.5e10])),
+     ("raises", ValueError, r"inertia A = .* outside the range \[3\.3e-10, 4\.3e\+09\] "
+                            r"that float32 can carry")),
+    ("Spacecraft bool", lambda c: Spacecraft(True, 300.0, 400.0),
+     ("raises", ValueError, r"inertia must be a real number .* got True")),
+    ("flat_spin spin_rpm=True", lambda c: flat_spin(spin_rpm=True),
+     ("raises", ValueError, r"spin_rpm must be a number, got True")),
+    ("flat_spin spin_rpm='5'", lambda c: flat_spin(spin_rpm="5"),
+     ("raises", ValueError, r"spin_rpm must be a number, got '5'")),
+    ("explicit_state bools", lambda c: explicit_state([True, False, True]),
+     ("raises", ValueError, r"omega0 must be three numbers \[rad/s\], got \[True, False, True\]")),
 ]
+
+
+# -- the command line: every bad input is one line on stderr, exit 2, before any work -------
+# Each case: (id, argv with {tmp} for a fresh folder, files {name: text} to write there,
+# the text that the one stderr line must contain). None of them may start a solve: the
+# refusals come from argument, path and magnitude checks (cli.py) that run first.
+
+CLI_TABLE = [
+    # Torques too small for the solver (cli.NOISE_FACTOR) or absurdly large (cli.MU_MAX).
+    ("simulate 1e-12 N m is noise", ["simulate", "--torque", "1e-12", "0"], {},
+     "--torque (1e-12, 0, 0) N m: too small to resolve"),
+    ("simulate 1e-7 N m is noise", ["simulate", "--torque", "1e-7", "0"], {},
+     "too small to resolve"),
+    ("simulate zero torque, pure spin", ["simulate", "--torque", "0", "0"], {},
+     "mu Omega0 t_end = 0 of Omega0"),
+    ("simulate 1e9 N m", ["simulate", "--torque", "1e9", "0"], {}, "= 1.82e+07 is above 1e+06"),
+    ("simulate 1e308 N m", ["simulate", "--torque", "1e308", "-10"], {}, "1.82e+306"),
+    ("simulate T3 huge", ["simulate", "--torque", "1", "1", "1e12"], {}, "is above 1e+06"),
+    ("simulate t_end 1e6", ["simulate", "--torque", "10", "-10", "--t-end", "1e6"], {},
+     "--t-end 1e+06 s: above 3125 s one solve needs more than 2,000,000 steps"),
+    # Output paths, checked before the work.
+    ("simulate --plot missing folder", ["simulate", "--torque", "10", "-10", "--plot",
+                                        "{tmp}/no/such/f.png"], {}, "does not exist"),
+    ("simulate --plot is a folder", ["simulate", "--torque", "10", "-10", "--plot", "{tmp}"],
+     {}, "is a folder, not a file name"),
+    ("simulate --plot unknown format", ["simulate", "--torque", "10", "-10", "--plot",
+                                        "{tmp}/f.xyz"], {}, "unknown figure format '.xyz'"),
+    ("simulate --plot under a file", ["simulate", "--torque", "10", "-10", "--plot",
+                                      "{tmp}/afile/f.png"], {"afile": ""}, "does not exist"),
+    ("optimize --plot missing folder", ["optimize", "--plot", "{tmp}/no/f.png"], {},
+     "does not exist"),
+    ("optimize --magnitude 1e9", ["optimize", "--magnitude", "1e9"], {},
+     "--magnitude 1e+09 N m: normalised torque"),
+    ("design --out is a file", ["design", "--out", "{tmp}/afile"], {"afile": ""},
+     "is a file, not a folder"),
+    ("design --out under a file", ["design", "--out", "{tmp}/afile/sub"], {"afile": ""},
+     "cannot create the folder"),
+    ("design --out read-only (procfs)", ["design", "--out", "/proc/flatspin_out"], {},
+     "cannot create the folder"),
+    ("reproduce --out is a file", ["reproduce", "--out", "{tmp}/afile"], {"afile": ""},
+     "is a file"),
+    ("demo --out is a file", ["demo", "--out", "{tmp}/afile"], {"afile": ""}, "is a file"),
+    ("zones --out is a file", ["zones", "--grid", "2", "--out", "{tmp}/afile"], {"afile": ""},
+     "is a file"),
+    ("zones --plot missing folder", ["zones", "--grid", "4", "--plot", "{tmp}/no/z.png"], {},
+     "does not exist"),
+    ("zones --plot read-only (procfs)", ["zones", "--grid", "4", "--plot", "/proc/z.png"], {},
+     "cannot write there"),
+    # Inertias and rates outside what float64 carries, named.
+    ("critical inertia 1e300", ["critical", "--inertia", "1e300", "2e300", "2.5e300"], {},
+     "--inertia: inertia A = 1e+300 kg m^2 is outside the range"),
+    ("critical inertia 1e-300", ["critical", "--inertia", "1e-300", "2e-300", "2.5e-300"], {},
+     "inertia A = 1e-300 kg m^2 is outside the range"),
+    ("critical inertia inf", ["critical", "--inertia", "200", "300", "inf"], {}, "'inf'"),
+    ("critical inertia negative", ["critical", "--inertia", "-200", "300", "400"], {},
+     "positive"),
+    ("critical spin 1e200 rpm", ["critical", "--spin-rpm", "1e200"], {}, "H^2 = inf"),
+    ("critical omega0 1e-200", ["critical", "--omega0", "0", "0", "1e-200"], {}, "H^2 = 0"),
+    ("simulate omega0 1e200", ["simulate", "--torque", "1", "0", "--omega0", "0", "0",
+                               "1e200"], {}, "H^2 = inf"),
+    # design --config: the field and the file named.
+    ("config cone '30'", ["design", "--config", "{tmp}/c.json"], {"c.json": '{"cone_deg": "30"}'},
+     "c.json: cone_deg must be a number, got '30'"),
+    ("config cone null", ["design", "--config", "{tmp}/c.json"], {"c.json": '{"cone_deg": null}'},
+     "cone_deg must be a number, got None"),
+    ("config inertia 5", ["design", "--config", "{tmp}/c.json"], {"c.json": '{"inertia": 5}'},
+     "inertia needs 3 finite numbers, got 5"),
+    ("config force true", ["design", "--config", "{tmp}/c.json"], {"c.json": '{"force_n": true}'},
+     "force_n must be a number, got True"),
+    ("config spin true", ["design", "--config", "{tmp}/c.json"],
+     {"c.json": '{"spin_rpm": true}'}, "spin_rpm must be a number, got True"),
+    ("config samples 2.5", ["design", "--config", "{tmp}/c.json"],
+     {"c.json": '{"robust_samples": 2.5}'}, "robust_samples must be an integer"),
+    ("config malformed", ["design", "--config", "{tmp}/c.json"], {"c.json": '{"cone_deg": 3'},
+     "c.json: not valid JSON"),
+    ("config not an object", ["design", "--config", "{tmp}/c.json"], {"c.json": "[1, 2]"},
+     "c.json: the config must be a JSON object, got list"),
+    ("config unknown key", ["design", "--config", "{tmp}/c.json"], {"c.json": '{"thrust": 3}'},
+     "unknown config keys ['thrust']"),
+    ("config missing", ["design", "--config", "{tmp}/none.json"], {},
+     "none.json: cannot read"),
+    ("design --force 0", ["design", "--force", "0"], {}, "force_n must be positive"),
+    ("design --cone 95", ["design", "--cone", "95"], {}, "cone_deg must be in [0, 90)"),
+    ("design --direction 0 0 0", ["design", "--direction", "0", "0", "0"], {}, "zero vector"),
+    ("design --samples 0", ["design", "--samples", "0"], {}, "robust_samples"),
+    # zones: rows, magnitudes and the step budget.
+    ("zones row 1e308", ["zones", "--points", "{tmp}/p.csv"],
+     {"p.csv": "T1,T2\n10,-10\n1e308,-10\n"}, "--points: line 3 (T = 1e+308, -10, 0 N m)"),
+    ("zones row -1e9", ["zones", "--points", "{tmp}/p.csv"], {"p.csv": "T1,T2,T3\n-1e9,0,0\n"},
+     "line 2"),
+    ("zones row short", ["zones", "--points", "{tmp}/p.csv"], {"p.csv": "T1,T2\n10\n"},
+     "line 2 has 1 values, expected 2"),
+    ("zones row inf", ["zones", "--points", "{tmp}/p.csv"], {"p.csv": "T1,T2\n10,inf\n"},
+     "line 2: not a finite number: 'inf'"),
+    ("zones points missing", ["zones", "--points", "{tmp}/none.csv"], {}, "cannot read"),
+    ("zones points empty", ["zones", "--points", "{tmp}/p.csv"], {"p.csv": ""}, "is empty"),
+    ("zones 1e6 rpm", ["zones", "--grid", "4", "--spin-rpm", "1e6"], {},
+     "more than the budget --max-steps 1000000"),
+    ("zones t_end 1e9", ["zones", "--grid", "4", "--t-end", "1e9"], {}, "Taylor steps per cell"),
+    ("zones budget below the cheapest cell", ["zones", "--grid", "4", "--max-steps", "10"], {},
+     "--max-steps 10"),
+    ("zones t1 range 1e9", ["zones", "--grid", "4", "--t1-range", "1", "1e9"], {},
+     "corner T = (1e+09, -40) N m"),
+    ("zones --max-steps 0", ["zones", "--max-steps", "0"], {}, "must be a positive integer"),
+    ("zones --max-steps 2.5", ["zones", "--max-steps", "2.5"], {}, "not an integer: '2.5'"),
+]
+
+
+@pytest.mark.parametrize("argv, files, needle", [t[1:] for t in CLI_TABLE],
+                         ids=[t[0] for t in CLI_TABLE])
+def test_cli_refuses_before_work(capsys, tmp_path, argv, files, needle):
+    if any(a.startswith("/proc/") for a in argv) and not os.path.isdir("/proc/self"):
+        pytest.skip("needs a Linux procfs for a folder no one can write")
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    rc = cli.main(["--no-cache"] + [a.replace("{tmp}", str(tmp_path)) for a in argv])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "", (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert needle in lines[0], lines[0]
+    # Refused before any work: nothing written besides the inputs and a created --out.
+    assert not list(tmp_path.glob("*.png")) and not list(tmp_path.glob("**/design.json"))
+
+
+def test_cli_zones_reports_unfinished_cells(capsys, tmp_path):
+    """A budget of 50 steps (the table's BUDGET: the same 256-lane compile) cuts off the
+    cells that need hundreds: the summary says so on its own line, the JSON counts them."""
+    pts = tmp_path / "p.csv"
+    pts.write_text("T1,T2\n10,-10\n5,0\n10,10\n")  # fast; below T*; divergent
+    assert cli.main(["--no-cache", "zones", "--points", str(pts), "--max-steps",
+                     str(BUDGET)]) == 0
+    out = capsys.readouterr().out
+    line = [x for x in out.splitlines() if x.strip().startswith("UNFINISHED")]
+    assert len(line) == 1 and "cells spent their step budget (--max-steps 50)" in line[0]
+    n = int(line[0].split()[1])
+    assert n == 2  # the two that do not recover need > 50 steps (119 and 247 measured)
+    assert cli.main(["--no-cache", "zones", "--points", str(pts), "--max-steps", str(BUDGET),
+                     "--json"]) == 0
+    p = json.loads(capsys.readouterr().out)
+    assert p["counts"]["unfinished"] == n and p["max_steps"] == BUDGET
+    assert p["cells"][0]["motion"] == "fast_recovery"
+
+
+def test_float32_run_is_announced_not_silent():
+    """Without jax_enable_x64, recovery_metrics warns (Float32Warning, naming the flag)
+    before it compiles anything, and does not turn the flag on itself. The warning is made
+    an error here so that the child stops before the float32 solve (seconds to compile)."""
+    code = (
+        "import warnings, jax, flatspin_jax as fs\n"
+        "from flatspin_jax.recovery.events import Float32Warning\n"
+        "warnings.simplefilter('error', Float32Warning)\n"
+        "try:\n"
+        "    fs.recovery_metrics(fs.Spacecraft(200., 300., 400.), fs.flat_spin(spin_rpm=5.0),"
+        " [10., -10., 0.])\n"
+        "except Float32Warning as w:\n"
+        "    print('WARNED', w)\n"
+        "print('X64', jax.config.jax_enable_x64)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "JAX_ENABLE_X64": "0"})
+    assert proc.returncode == 0, proc.stderr
+    assert "WARNED recovery_metrics runs in float32: jax_enable_x64 is off" in proc.stdout
+    assert "X64 False" in proc.stdout
 
 
 @pytest.mark.parametrize("action, expected", [t[1:] for t in TABLE], ids=[t[0] for t in TABLE])

@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import numbers
 import os
 import time
 from dataclasses import dataclass
@@ -65,52 +66,83 @@ class DesignConfig:
 
     @classmethod
     def from_file(cls, path: str, **overrides) -> "DesignConfig":
-        """Read a JSON object whose keys are field names of this class."""
-        with open(path) as fh:
-            data = json.load(fh)
+        """Read a JSON object whose keys are field names of this class. Every error names
+        the file (and the field, from :meth:`__post_init__`)."""
+        try:
+            with open(path) as fh:
+                data = json.load(fh)
+        except OSError as err:
+            raise ValueError(f"config {path}: cannot read: {err.strerror}") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise ValueError(f"config {path}: not valid JSON: {err}") from None
         if not isinstance(data, dict):
-            raise ValueError(f"{path}: the config must be a JSON object")
+            raise ValueError(f"config {path}: the config must be a JSON object, got "
+                             f"{type(data).__name__}")
         unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
-            raise ValueError(f"{path}: unknown config keys {unknown}")
+            raise ValueError(f"config {path}: unknown config keys {unknown}")
         data.update({k: v for k, v in overrides.items() if v is not None})
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+        try:
+            return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+        except ValueError as err:
+            raise ValueError(f"config {path}: {err}") from None
 
     def __post_init__(self):
+        # JSON and Python both hand over bools as numbers (True == 1) and strings or None
+        # where a number was meant: each field is checked for its type first, so the
+        # message names the field instead of a comparison failing deep in the job.
+        def number(name):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise ValueError(f"{name} must be a number, got {v!r} ({type(v).__name__})")
+            if not math.isfinite(v):
+                raise ValueError(f"{name} must be finite, got {v!r}")
+            return float(v)
+
+        def integer(name, lo, hi=None):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+                raise ValueError(f"{name} must be an integer, got {v!r} ({type(v).__name__})")
+            if v < lo or (hi is not None and v > hi):
+                span = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+                raise ValueError(f"{name} must be an integer {span}, got {v!r}")
+
         def vec(name, n):
             v = getattr(self, name)
-            if len(v) != n or not all(isinstance(x, (int, float)) and math.isfinite(x)
-                                      for x in v):
+            if not isinstance(v, (tuple, list)) or len(v) != n or any(
+                    isinstance(x, bool) or not isinstance(x, numbers.Real)
+                    or not math.isfinite(x) for x in v):
                 raise ValueError(f"{name} needs {n} finite numbers, got {v!r}")
 
         vec("inertia", 3)
         vec("position_m", 3)
         vec("nominal_direction", 3)
-        for name, lo in (("force_n", 0.0), ("isp_s", 0.0), ("t_end_s", 0.0)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > lo):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
-        if not (isinstance(self.spin_rpm, (int, float)) and math.isfinite(self.spin_rpm)
-                and self.spin_rpm != 0):
-            raise ValueError(f"spin_rpm must be a nonzero number [rpm], got {self.spin_rpm!r}")
-        if not 0 <= self.cone_deg < 90:
+        if not any(self.nominal_direction):
+            raise ValueError("nominal_direction is the zero vector: no direction to fire in")
+        for name in ("force_n", "isp_s", "t_end_s"):
+            if not number(name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if number("spin_rpm") == 0:
+            raise ValueError("spin_rpm must be nonzero [rpm] (there is no flat spin at 0), "
+                             "got 0")
+        if not 0 <= number("cone_deg") < 90:
             raise ValueError(f"cone_deg must be in [0, 90), got {self.cone_deg!r}")
-        if not 0 < self.nu_max_deg < 90:
+        if not 0 < number("nu_max_deg") < 90:
             raise ValueError(f"nu_max_deg must be in (0, 90), got {self.nu_max_deg!r}")
-        if not 0 <= self.robust_spread < 0.5:
+        if not 0 <= number("robust_spread") < 0.5:
             raise ValueError(f"robust_spread must be in [0, 0.5), got {self.robust_spread!r}")
-        if not (isinstance(self.robust_samples, int) and self.robust_samples >= 1):
-            raise ValueError(f"robust_samples must be a positive integer, got "
-                             f"{self.robust_samples!r}")
-        for name in ("search_starts", "search_steps"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        if not (isinstance(self.search_tol_deg, (int, float)) and self.search_tol_deg > 0):
+        if not 0 <= number("robust_nutation_deg") < 90:
+            raise ValueError(f"robust_nutation_deg must be in [0, 90), got "
+                             f"{self.robust_nutation_deg!r}")
+        integer("robust_samples", 1)
+        integer("seed", 0)
+        integer("search_starts", 1)
+        integer("search_steps", 1)
+        integer("landscape_n", 3, 201)
+        if not number("search_tol_deg") > 0:
             raise ValueError(f"search_tol_deg must be positive, got {self.search_tol_deg!r}")
-        if not (isinstance(self.landscape_n, int) and 3 <= self.landscape_n <= 201):
-            raise ValueError(f"landscape_n must be an integer in [3, 201], got "
-                             f"{self.landscape_n!r}")
+        if not isinstance(self.pareto, bool):
+            raise ValueError(f"pareto must be true or false, got {self.pareto!r}")
 
 
 def _f(x):

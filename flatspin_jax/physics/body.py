@@ -57,6 +57,19 @@ def _as_float(x):
     return x
 
 
+def _inertia_range(dtype) -> tuple[float, float]:
+    """Inertias [kg m^2] whose invariants stay representable in ``dtype``.
+
+    The invariants multiply up to two inertias and two rates (H^2 = sum (I_j w_j)^2, the
+    energy differences of 000 eq. 10); keeping each inertia within the fourth root of the
+    dtype's range (float64: 1.2e-77 .. 1.2e77, float32: 3.3e-10 .. 4.3e9) leaves the other
+    half of the exponent range for the rates, so nothing overflows to inf or flushes to 0
+    silently. Real craft lie far inside either interval.
+    """
+    fi = jnp.finfo(dtype)
+    return float(fi.tiny) ** 0.25, float(fi.max) ** 0.25
+
+
 class Spacecraft(eqx.Module):
     """Principal moments of inertia A < B < C [kg m^2] (000 eq. 2, 001 eq. 2).
 
@@ -87,6 +100,13 @@ class Spacecraft(eqx.Module):
                 raise ValueError(f"inertia {name} must be finite, got {v}")
             if not bool(jnp.all(v > 0)):
                 raise ValueError(f"inertia {name} must be positive [kg m^2], got {v}")
+            lo, hi = _inertia_range(v.dtype)
+            if not bool(jnp.all((v >= lo) & (v <= hi))):
+                raise ValueError(
+                    f"inertia {name} = {v} kg m^2 is outside the range [{lo:.1e}, {hi:.1e}] "
+                    f"that {v.dtype} can carry through the invariants (H^2 = (C w)^2 and "
+                    "products of two inertias and two rates would overflow or underflow)"
+                )
         if not bool(jnp.all((a < b) & (b < c))):
             raise ValueError(
                 f"principal inertias must be strictly ordered A < B < C, got A={a}, B={b}, C={c}"

@@ -34,6 +34,9 @@ NUTATION_CASES = {"A": 0.0, "B": 180.0, "C": 90.0, "D": 270.0}
 def _check_rate(name, value):
     if isinstance(value, jax.core.Tracer):
         return
+    if isinstance(value, (bool, str, bytes)) or value is None:
+        # float(True) == 1.0 and float("5") == 5.0: a flag or a text is not a rate.
+        raise ValueError(f"{name} must be a number, got {value!r}")
     v = float(value)
     if not math.isfinite(v):
         raise ValueError(f"{name} must be finite, got {value}")
@@ -104,6 +107,8 @@ def nutation_case(craft: Spacecraft, H0, nu_deg: float, case: str) -> Array:
 
 def explicit_state(omega: ArrayLike) -> Array:
     """Validate and return an explicit (w1, w2, w3) [rad/s]: three finite, not all zero."""
+    if isinstance(omega, (str, bytes)) or jnp.asarray(omega).dtype == bool:
+        raise ValueError(f"omega0 must be three numbers [rad/s], got {omega!r}")
     w = jnp.asarray(omega, dtype=jnp.result_type(float))
     if w.shape != (3,):
         raise ValueError(f"omega0 needs exactly three components (w1, w2, w3), got shape {w.shape}")

@@ -63,6 +63,8 @@ comparable to the value as "extend t_end".
 
 from __future__ import annotations
 
+import warnings
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -81,7 +83,12 @@ __all__ = [
     "EventTime",
     "nan_unless",
     "with_nan_gradients",
+    "Float32Warning",
 ]
+
+
+class Float32Warning(UserWarning):
+    """:func:`recovery_metrics` ran in float32 because ``jax_enable_x64`` is off."""
 
 
 def nan_unless(found: ArrayLike, x: ArrayLike, anchor: ArrayLike) -> Array:
@@ -387,7 +394,23 @@ def recovery_metrics(
     Differentiable in ``craft``, ``omega0`` and ``torque`` [N m]; vmap it for batches.
     For forward mode (``jax.jacfwd``) pass ``options=SolverOptions(adjoint=
     diffrax.ForwardMode())``.
+
+    Precision: float64 needs ``jax.config.update("jax_enable_x64", True)`` (the library
+    never sets it). With the flag off JAX computes in float32 (event times to ~1e-3 s
+    instead of ~1e-8 s, :class:`SolverOptions`); a call from outside ``jit`` then warns
+    with :class:`Float32Warning`, naming the flag. float32 on purpose stays possible:
+    silence it with ``warnings.simplefilter("ignore", Float32Warning)``.
     """
+    leaves = jax.tree_util.tree_leaves((craft, omega0, torque, t_end))
+    if not jax.config.jax_enable_x64 and not any(isinstance(x, jax.core.Tracer)
+                                                 for x in leaves):
+        # Warn, not refuse: float32 is a valid choice (under vmap/jit callers pass
+        # tracers and are not warned per call), but a float32 result must not look like
+        # the float64 one the papers' tolerances assume.
+        warnings.warn(
+            'recovery_metrics runs in float32: jax_enable_x64 is off (turn it on with '
+            'jax.config.update("jax_enable_x64", True); to keep float32, ignore '
+            'flatspin_jax.recovery.events.Float32Warning)', Float32Warning, stacklevel=2)
     return _recovery_metrics(craft, omega0, torque, dynamic_scalar(t_end), options,
                              tail_fraction, tail_samples)
 
