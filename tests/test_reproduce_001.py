@@ -7,15 +7,19 @@ from __future__ import annotations
 import os
 
 import jax
+import numpy as np
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+
+from reference import PAPER_INERTIA, flat_spin_state, reference_events  # noqa: E402
 
 from flatspin_jax.analytic.published import (  # noqa: E402
     TABLE1_001,
     TABLE1_001_EVENTS,
     TABLE2_001,
 )
+from flatspin_jax.recovery.evaluate import EVENT_FIELDS  # noqa: E402
 from flatspin_jax.reproduce import paper001  # noqa: E402
 
 PAPER_ORDER = ["001-table1", "001-table2", "001-fig1", "001-fig2", "001-fig3", "001-fig4",
@@ -81,3 +85,28 @@ def test_table2_against_published(items):
     # rows whose times reproduce: within one unit of the printed digit
     assert abs(nums["50.5/t_sep"].computed - float(TABLE2_001[50.5][2])) <= 0.01
     assert abs(nums["70/t_w3"].computed - float(TABLE2_001[70.0][3])) <= 1.0
+
+
+@pytest.mark.parametrize("T, t_end", [((10.0, -10.0), 200.0), ((10.0, 100.0), 150.0)])
+def test_run_samples_against_scipy(items, T, t_end):
+    """The time histories every figure draws (paper001.runs: the batch evaluator's dense
+    samples, here cached by the quick reproduction: Table 1's green column, Fig. 3) against
+    scipy DOP853 at rtol 1e-12, on the sample grid and at the events (rows of w_ev)."""
+    r = paper001.run(T, t_end)
+    ref = reference_events(PAPER_INERTIA, flat_spin_state(5.0), T, t_end=t_end)
+    w_ref = ref.sol.sol(r["t"]).T
+    # Local errors of at most rtol = 1e-10 of |w| per step (simulate's float64 default),
+    # accumulated linearly over n_steps (no instability on these recoveries), bound the
+    # global error of the solve and of its dense interpolant; scipy's is 100x smaller.
+    tol = r["m"]["n_steps"] * 1e-10 * float(np.max(np.abs(w_ref)))
+    np.testing.assert_allclose(r["w"], w_ref, rtol=0, atol=tol)
+    for k, name in enumerate(EVENT_FIELDS):
+        t = getattr(ref, name)
+        if np.isnan(t):
+            assert np.isnan(r["m"][name]) and np.all(np.isnan(r["w_ev"][k])), name
+        else:
+            # event times agree to ~1e-8 s (simulate's docstring); |w'| < 2 rad/s^2 at
+            # these events (|w| < 2 rad/s, |T| / A <= 0.5 rad/s^2) adds < 2e-8 rad/s
+            np.testing.assert_allclose(r["w_ev"][k], ref.sol.sol(t), rtol=0, atol=tol + 2e-8,
+                                       err_msg=name)
+    assert np.isnan(r["m"]["t_sep"]) == (T == (10.0, 100.0))  # Fig. 3: no crossing

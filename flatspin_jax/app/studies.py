@@ -31,20 +31,13 @@ from ..physics.body import Spacecraft
 from ..physics.states import NUTATION_CASES, nutated_state
 from ..physics.torque import constant_torque, polar_torque
 from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rpm_to_rad_s
-from ..recovery.classify import (
-    FAST_RECOVERY,
-    MOTION_NAMES,
-    NO_RECOVERY,
-    SLOW_RECOVERY,
-    motion_code,
-)
-from ..recovery.events import recovery_metrics
+from ..recovery.classify import MOTION_NAMES, NO_RECOVERY, SLOW_RECOVERY
+from ..recovery.evaluate import Evaluation, evaluate
 
 __all__ = [
     "study_parser",
     "write_study",
     "to_jsonable",
-    "batch_metrics",
     "polar_sweep",
     "phase_sweep",
     "inertia_triangle",
@@ -123,52 +116,24 @@ def _f64(x):
     return jnp.asarray(x, dtype=jnp.result_type(float))
 
 
-@jax.jit
-def _batch_run(craft, omega0s, torques, t_end):
-    def one(w0, T):
-        m = recovery_metrics(craft, w0, T, t_end=t_end)
-        return (m.t_sep, m.dE_max_final, m.dE_max_final_spread, motion_code(m), m.recovered,
-                m.ok, m.n_steps)
-
-    return jax.vmap(one)(omega0s, torques)
-
-
-def batch_metrics(craft: Spacecraft, omega0s, torques, *, t_end: float = 200.0) -> dict:
-    """Vmapped :func:`recovery_metrics` + :func:`motion_code` over rows of ``omega0s``
-    [rad/s] (shape (n, 3), or (3,) for one shared state) and ``torques`` [N m] (n, 3).
-
-    Returns numpy arrays: t_sep [s], dE_max_final (= dE_max(inf)) [N m], its spread,
-    motion (int code), recovered, ok, n_steps.
-    """
-    torques = _f64(torques)
-    omega0s = _f64(omega0s)
-    if omega0s.ndim == 1:
-        omega0s = jnp.broadcast_to(omega0s, torques.shape)
-
-    out = _batch_run(craft, omega0s, torques, _f64(t_end))
-    keys = ("t_sep", "dE_max_final", "dE_max_final_spread", "motion", "recovered", "ok",
-            "n_steps")
-    return {k: np.asarray(v) for k, v in zip(keys, out, strict=True)}
-
-
-def fresnel_curve(craft: Spacecraft, Omega0, torques, x, *, dE_num, dE_spread, t_sep, motion,
-                  label: str, kind: str, fixed: float, spread_tol: float = 0.05) -> dict:
-    """One torque line of 001 Figs. 9-10: the numerical dE_max(inf) [N m] ``dE_num``, with
-    its tail spread ``dE_spread`` [N m], ``t_sep`` [s] and the motion code ``motion``
-    (recovery.classify) of each torque [N m] of ``torques`` (n, 3), against the Fresnel
-    asymptote (001 eq. 48) from a flat spin at ``Omega0`` [rad/s]; ``x`` the abscissa.
+def fresnel_curve(craft: Spacecraft, Omega0, ev: Evaluation, x, *, label: str, kind: str,
+                  fixed: float, spread_tol: float = 0.05) -> dict:
+    """One torque line of 001 Figs. 9-10: the numerical dE_max(inf) [N m], with its tail
+    spread [N m], t_sep [s] and the motion class of each torque [N m] of the evaluation
+    ``ev`` (:func:`~flatspin_jax.recovery.evaluate.evaluate`, shape (n,)), against the
+    Fresnel asymptote (001 eq. 48) from a flat spin at ``Omega0`` [rad/s]; ``x`` the abscissa.
 
     Eq. 48 assumes w1 ~ m1 t from t = 0: a fast recovery (001 sec. 5.4). The mean absolute
     difference is over all recovered points (as the paper, sec. 5.5) and over the fast ones
     only; a numerical value whose tail spread exceeds ``spread_tol`` of itself is not yet
     asymptotic (``converged`` False).
     """
-    torques = _f64(torques)
+    torques = _f64(ev.torque)
     fres = np.asarray(jax.vmap(lambda T: delta_E_max_asymptotic(craft, Omega0, T))(torques))
-    num = np.asarray(dE_num, float)
-    spread = np.asarray(dE_spread, float)
-    motion = np.asarray(motion, int)
-    fast = motion == FAST_RECOVERY
+    num = np.asarray(ev.dE_max_final, float)
+    spread = np.asarray(ev.metrics.dE_max_final_spread, float)
+    motion = np.asarray(ev.code, int)
+    fast = np.asarray(ev.fast, bool)
     converged = np.isfinite(num) & (spread <= spread_tol * np.abs(num) + 1e-3)
     both = np.isfinite(num) & np.isfinite(fres)
     diff = np.abs(num - fres)
@@ -185,7 +150,7 @@ def fresnel_curve(craft: Spacecraft, Omega0, torques, x, *, dE_num, dE_spread, t
         "dE_num": num,
         "dE_spread": spread,
         "dE_fresnel": fres,
-        "t_sep": np.asarray(t_sep, float),
+        "t_sep": np.asarray(ev.t_sep, float),
         "motion": motion,
         "motion_name": [MOTION_NAMES[int(c)] for c in motion],
         "eq48_applies": fast & both,
@@ -199,14 +164,6 @@ def fresnel_curve(craft: Spacecraft, Omega0, torques, x, *, dE_num, dE_spread, t
     }
 
 
-def _curve(craft, omega0, Omega0, torques, x, *, label, kind, fixed, t_end, spread_tol):
-    res = batch_metrics(craft, omega0, torques, t_end=t_end)
-    return fresnel_curve(craft, Omega0, torques, x, dE_num=res["dE_max_final"],
-                         dE_spread=res["dE_max_final_spread"], t_sep=res["t_sep"],
-                         motion=res["motion"], label=label, kind=kind, fixed=fixed,
-                         spread_tol=spread_tol)
-
-
 def polar_sweep(
     craft: Spacecraft | None = None,
     *,
@@ -218,8 +175,9 @@ def polar_sweep(
     t_end: float = 200.0,
     spread_tol: float = 0.05,
 ) -> dict:
-    """dE_max(inf) [N m], numerical (vmapped :func:`recovery_metrics`) against the Fresnel
-    asymptote (001 eq. 48), from a pure flat spin at ``spin_rpm``.
+    """dE_max(inf) [N m], numerical (the batch evaluator,
+    :func:`~flatspin_jax.recovery.evaluate.evaluate`) against the Fresnel asymptote (001
+    eq. 48), from a pure flat spin at ``spin_rpm``.
 
     Curves: for each |T| in ``magnitudes`` over ``alphas_deg`` (default -70..0 deg, 71
     points; 001 Fig. 10a |T| = 30, 10b |T| = 16 N m) and for each T1 in ``t1_values`` over
@@ -233,16 +191,13 @@ def polar_sweep(
     omega0 = jnp.array([0.0, 0.0, Omega0])
     alphas = np.linspace(-70.0, 0.0, 71) if alphas_deg is None else np.asarray(alphas_deg, float)
     t2s = np.linspace(-50.0, 0.0, 51) if t2_values is None else np.asarray(t2_values, float)
-    curves = []
-    for mag in magnitudes:
-        T = jax.vmap(lambda a, m=mag: polar_torque(_f64(m), a))(_f64(np.radians(alphas)))
-        curves.append(_curve(craft, omega0, Omega0, T, alphas, label=f"|T|={mag:g}",
-                             kind="polar", fixed=float(mag), t_end=t_end,
-                             spread_tol=spread_tol))
-    for t1 in t1_values:
-        T = jax.vmap(constant_torque)(_f64(np.stack([np.full_like(t2s, t1), t2s], axis=1)))
-        curves.append(_curve(craft, omega0, Omega0, T, t2s, label=f"T1={t1:g}", kind="T2",
-                             fixed=float(t1), t_end=t_end, spread_tol=spread_tol))
+    lines = [(jax.vmap(lambda a, m=mag: polar_torque(_f64(m), a))(_f64(np.radians(alphas))),
+              alphas, f"|T|={mag:g}", "polar", mag) for mag in magnitudes]
+    lines += [(jax.vmap(constant_torque)(_f64(np.stack([np.full_like(t2s, t1), t2s], axis=1))),
+               t2s, f"T1={t1:g}", "T2", t1) for t1 in t1_values]
+    curves = [fresnel_curve(craft, Omega0, evaluate(craft, omega0, T, t_end=t_end), x,
+                            label=label, kind=kind, fixed=float(fixed), spread_tol=spread_tol)
+              for T, x, label, kind, fixed in lines]
     return {
         "inertia": np.asarray(craft.inertia),
         "spin_rpm": float(spin_rpm),
@@ -308,16 +263,15 @@ def phase_sweep(
                 rows_w.append(np.asarray(cw[i]))
                 rows_T.append([f * float(cT[i]), 0.0, 0.0])
                 rows_meta.append((float(p), float(f)))
-        chk = batch_metrics(craft, np.array(rows_w), np.array(rows_T), t_end=check_t_end)
+        chk = evaluate(craft, np.array(rows_w), np.array(rows_T), t_end=check_t_end)
         checks = [
             {"phase_deg": p, "factor": f, "T1": rows_T[j][0],
-             "recovered": bool(chk["recovered"][j]), "expected": bool(f > 1.0),
-             "t_sep": float(chk["t_sep"][j])}
+             "recovered": bool(chk.metrics.recovered[j]), "expected": bool(f > 1.0),
+             "t_sep": float(chk.t_sep[j])}
             for j, (p, f) in enumerate(rows_meta)
         ]
         # fixed equatorial torque
-        fx = batch_metrics(craft, np.asarray(w0), np.tile(np.asarray(torque, float), (n_phase, 1)),
-                           t_end=t_end)
+        fx = evaluate(craft, np.asarray(w0), np.asarray(torque, float), t_end=t_end)
         table = {}
         for p, paper in TABLE1_T1_STAR.get(float(nu), {}).items():
             j = int(np.argmin(np.abs(phases - p)))
@@ -331,10 +285,10 @@ def phase_sweep(
             "table1": table,
             "checks": checks,
             "checks_pass": all(c["recovered"] == c["expected"] for c in checks),
-            "fixed_t_sep": fx["t_sep"],
-            "fixed_dE_final": fx["dE_max_final"],
-            "fixed_dE_spread": fx["dE_max_final_spread"],
-            "fixed_motion": fx["motion"],
+            "fixed_t_sep": fx.t_sep,
+            "fixed_dE_final": fx.dE_max_final,
+            "fixed_dE_spread": fx.metrics.dE_max_final_spread,
+            "fixed_motion": fx.code,
         })
     return out
 

@@ -17,6 +17,10 @@ case (a valid recovery) and is dropped before returning.
 The cost of a padded lane: vmap over the adaptive solve runs in lock-step, so a chunk
 costs about as much as its slowest lane (padding repeats a real case, never a harder one).
 
+``samples=n`` also returns the rates on n uniform times over [0, t_end] and at the events
+of :data:`EVENT_FIELDS`, from the same solve as the metrics (a kernel of its own, for the
+callers that draw the trajectories: the reproduction of 001's figures).
+
 :func:`map_padded` is the padding and chunking on its own, for kernels that are not a
 recovery (the burn cut-off of :mod:`flatspin_jax.design.burn`).
 """
@@ -33,12 +37,12 @@ import numpy as np
 
 from ..physics.body import Spacecraft
 from .classify import is_fast, motion_code
-from .events import RecoveryMetrics, recovery_metrics
+from .events import RecoveryMetrics, metrics_from_trajectory, recovery_metrics
 from .margins import recovery_margins
-from .simulate import SolverOptions, dynamic_scalar
+from .simulate import SolverOptions, dynamic_scalar, simulate
 
-__all__ = ["BUCKETS", "EVALUATION_OPTIONS", "Evaluation", "evaluate", "map_padded",
-           "as_inertia"]
+__all__ = ["BUCKETS", "EVALUATION_OPTIONS", "EVENT_FIELDS", "Evaluation", "evaluate",
+           "map_padded", "as_inertia"]
 
 #: Padded batch sizes: every batch runs in chunks of 32 lanes. One size, because each size
 #: is a compilation of its own (5-9 s on 2 cores, about the same for 4, 32 or 64 lanes)
@@ -55,7 +59,10 @@ class Evaluation(NamedTuple):
     ``w1_first_min`` [rad/s], ``t_fast_margin`` [s] - :class:`~.margins.RecoveryMargins`
     (None unless evaluated with ``margins=True``);
     ``code`` - motion code (:func:`~.classify.motion_code`); ``fast`` - a fast recovery
-    (:func:`~.classify.is_fast`, the one rule); ``torque`` (..., 3) [N m] the torques evaluated.
+    (:func:`~.classify.is_fast`, the one rule); ``torque`` (..., 3) [N m] the torques evaluated;
+    ``w`` (..., samples, 3) [rad/s] the rates at ``numpy.linspace(0, t_end, samples)`` and
+    ``w_events`` (..., 4, 3) [rad/s] the rates at the events of :data:`EVENT_FIELDS` (NaN
+    where the event did not occur), both None unless evaluated with ``samples``.
     """
 
     metrics: RecoveryMetrics
@@ -65,6 +72,8 @@ class Evaluation(NamedTuple):
     code: np.ndarray
     fast: np.ndarray
     torque: np.ndarray
+    w: np.ndarray | None = None
+    w_events: np.ndarray | None = None
 
     @property
     def dE_max_final(self) -> np.ndarray:
@@ -96,6 +105,11 @@ def as_inertia(craft) -> np.ndarray:
 EVALUATION_OPTIONS = SolverOptions(adjoint=diffrax.ForwardMode())
 
 
+#: The events whose rates ``evaluate(..., samples=n)`` returns, in the order of
+#: ``Evaluation.w_events`` (fields of :class:`~.events.RecoveryMetrics`; 001 Table 1).
+EVENT_FIELDS = ("t_first_min_w1", "t_sep", "t_w3_zero", "t_w2_zero")
+
+
 def _bucket(n: int) -> int:
     for b in BUCKETS:
         if n <= b:
@@ -125,23 +139,39 @@ def map_padded(kernel: Callable, batched, *shared):
     return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:n], *outs)
 
 
+def _sampled(craft, omega0, torque, t_end, options, samples):
+    """Metrics, rates on the sample grid and rates at the events, all of one solve.
+    ``recovery_metrics`` is this ``simulate`` + ``metrics_from_trajectory``, so the metrics
+    are those of the kernel without samples."""
+    traj = simulate(craft, omega0, torque, t_end=t_end, options=options)
+    m = metrics_from_trajectory(craft, traj)
+    w = jax.vmap(traj.evaluate)(jnp.linspace(0.0, 1.0, samples) * t_end)
+    t_ev = jnp.stack([getattr(m, f) for f in EVENT_FIELDS])
+    found = jnp.isfinite(t_ev)
+    # the interpolant at a NaN time is not defined: evaluate at t = 0 and mask the result
+    w_ev = jax.vmap(traj.evaluate)(jnp.where(found, t_ev, 0.0))
+    return m, (w, jnp.where(found[:, None], w_ev, jnp.nan))
+
+
 @eqx.filter_jit
-def _kernel(batch, t_end, options, margins):
+def _kernel(batch, t_end, options, margins, samples):
     def one(inertia, omega0, torque):
         craft = Spacecraft(inertia[0], inertia[1], inertia[2])
+        extra = sampled = None
         if margins:
             mg = recovery_margins(craft, omega0, torque, t_end=t_end, options=options)
             m, extra = mg.metrics, (mg.fast_margin, mg.w1_first_min, mg.t_fast_margin)
+        elif samples:
+            m, sampled = _sampled(craft, omega0, torque, t_end, options, samples)
         else:
             m = recovery_metrics(craft, omega0, torque, t_end=t_end, options=options)
-            extra = None
-        return m, extra, motion_code(m), is_fast(m)
+        return m, extra, sampled, motion_code(m), is_fast(m)
 
     return jax.vmap(one)(*batch)
 
 
 def evaluate(craft, omega0, torque, *, t_end=200.0, options: SolverOptions | None = None,
-             margins: bool = False) -> Evaluation:
+             margins: bool = False, samples: int = 0) -> Evaluation:
     """Metrics, motion class and (``margins=True``) smooth margins of the recoveries from
     ``omega0`` (..., 3) [rad/s] under the constant body torques ``torque`` (..., 3) [N m]
     (or (..., 2): equatorial, T3 = 0) over [0, ``t_end``] s, for ``craft`` a
@@ -151,8 +181,14 @@ def evaluate(craft, omega0, torque, *, t_end=200.0, options: SolverOptions | Non
     ``margins`` selects one of two compiled kernels: the margins' dense search of w1'
     (:func:`~.margins.recovery_margins`) costs far more to compile than the metrics
     (measured on 2 cores: about 9 s against 2-3 s per bucket), so the callers that only
-    need the class and the metrics leave it off.
+    need the class and the metrics leave it off. ``samples`` > 0 (not with ``margins``)
+    also returns the rates along the trajectory (``Evaluation.w``, ``w_events``); each
+    number of samples is a kernel of its own.
     """
+    samples = int(samples)
+    if samples < 0 or (samples and margins):
+        raise ValueError(f"samples must be >= 0 and without margins, got samples={samples}, "
+                         f"margins={margins}")
     f = jnp.result_type(float)
     inertia = as_inertia(craft).astype(f)
     w0 = np.asarray(omega0, dtype=f)
@@ -166,13 +202,14 @@ def evaluate(craft, omega0, torque, *, t_end=200.0, options: SolverOptions | Non
     n = int(np.prod(shape))
     cols = tuple(np.broadcast_to(v, shape + (3,)).reshape(n, 3) for v in (inertia, w0, T))
     opts = EVALUATION_OPTIONS if options is None else options
-    metrics, extra, code, fast = map_padded(_kernel, cols, dynamic_scalar(t_end), opts,
-                                            bool(margins))
+    metrics, extra, sampled, code, fast = map_padded(_kernel, cols, dynamic_scalar(t_end),
+                                                     opts, bool(margins), samples)
 
     def back(v):
         return v.reshape(shape + v.shape[1:])
 
     margin, w1m, tm = (None, None, None) if extra is None else (back(v) for v in extra)
+    w, w_ev = (None, None) if sampled is None else (back(v) for v in sampled)
     return Evaluation(metrics=jax.tree.map(back, metrics), fast_margin=margin,
                       w1_first_min=w1m, t_fast_margin=tm, code=back(code), fast=back(fast),
-                      torque=back(cols[2]))
+                      torque=back(cols[2]), w=w, w_events=w_ev)

@@ -8,13 +8,14 @@ computed ones (:mod:`.common`). The caller enables float64
 (``jax.config.update("jax_enable_x64", True)``).
 
 Paper craft A, B, C = 200, 300, 400 kg m^2, pure flat spin 5 rpm about +z (001 eq. 5;
-physics.units). All time histories come from one compiled, vmapped function (:func:`runs`:
-``simulate`` + ``metrics_from_trajectory`` + ``motion_code`` + a dense sampling), so the
-whole paper costs one diffrax compilation plus the Taylor zone-map classifier's (Figs. 2
-and 6). Results are cached per (torque, horizon) within the process, so Table 1 and
-Figs. 7-8 share their runs. Events that are not among the metrics (Fig. 4a's first positive
-minimum of w1, Fig. 8's returns of dE_max(t) to its asymptote) come from the same event
-locator (recovery.events.find_event, through :func:`.common.next_event`) on one solve.
+physics.units). All time histories, their metrics and motion classes come from the
+package's batch evaluator (:func:`runs`: ``recovery.evaluate.evaluate`` with dense
+samples), so the whole paper costs one compilation of it plus the Taylor zone-map
+classifier's (Figs. 2 and 6). Results are cached per (torque, horizon) within the process,
+so Table 1 and Figs. 7-8 share their runs. Events that are not among the metrics (Fig.
+4a's first positive minimum of w1, Fig. 8's returns of dE_max(t) to its asymptote) come
+from the same event locator (recovery.events.find_event, through
+:func:`.common.next_event`) on one solve.
 
 The torques of Figs. 4a-b and 5a-b are not printed in 001; the ones used here are chosen to
 show what the text describes (each caption says which, and why).
@@ -25,7 +26,6 @@ from __future__ import annotations
 import functools
 import math
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -47,8 +47,8 @@ from ..physics.body import Spacecraft, delta_E_max
 from ..physics.states import flat_spin
 from ..physics.torque import constant_torque, polar_torque
 from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rad_s_to_rpm, rpm_to_rad_s
-from ..recovery.classify import MOTION_NAMES, motion_code
-from ..recovery.events import metrics_from_trajectory
+from ..recovery.classify import MOTION_NAMES
+from ..recovery.evaluate import evaluate
 from ..recovery.simulate import simulate
 from .common import Item, Number, builder, next_event, save_figure
 from .common import printed_tolerance as common_tol
@@ -70,26 +70,10 @@ def _floats(printed):
     return tuple(float(v) for v in printed)
 
 
-# -- the one compiled engine ----------------------------------------------------------------
+# -- the time histories: the batch evaluator with dense samples -----------------------------
 
-_LANES = 16  # cases per compiled call (fixed: one compilation)
 _SAMPLES = 4001  # dense samples per case, uniform over [0, t_end]
 _CACHE: dict = {}
-
-
-@eqx.filter_jit
-def _runs_jit(craft, omega0, torques, t_end):
-    s = jnp.linspace(0.0, 1.0, _SAMPLES)
-
-    def one(T, te):
-        traj = simulate(craft, omega0, T, t_end=te)
-        m = metrics_from_trajectory(craft, traj)
-        ys = jax.vmap(traj.evaluate)(s * te)
-        ev = jnp.stack([m.t_first_min_w1, m.t_sep, m.t_w3_zero, m.t_w2_zero])
-        yev = jax.vmap(lambda t: traj.evaluate(jnp.where(jnp.isfinite(t), t, 0.0)))(ev)
-        return m, motion_code(m), ys, yev
-
-    return jax.vmap(one)(torques, t_end)
 
 
 def _key(T, t_end):
@@ -98,28 +82,29 @@ def _key(T, t_end):
 
 def runs(cases) -> list[dict]:
     """Simulate the paper craft from the 5 rpm flat spin for each (torque [N m], t_end [s])
-    in ``cases`` (cached). Each result: ``T`` (3,), ``t`` (samples,) [s], ``w`` (samples, 3)
-    [rad/s], ``dE`` = dE_max(t) [N m], ``m`` (dict of the RecoveryMetrics fields),
-    ``motion`` (name), ``code`` (its recovery.classify code), ``w_ev`` (4, 3) the rates at
-    the events t_first_min_w1, t_sep, t_w3_zero, t_w2_zero."""
+    in ``cases`` (cached; one evaluator call per horizon). Each result: ``T`` (3,), ``t``
+    (samples,) [s], ``w`` (samples, 3) [rad/s], ``dE`` = dE_max(t) [N m], ``m`` (dict of the
+    RecoveryMetrics fields), ``motion`` (name), ``code`` (its recovery.classify code),
+    ``w_ev`` (4, 3) the rates at the events t_first_min_w1, t_sep, t_w3_zero, t_w2_zero
+    (recovery.evaluate.EVENT_FIELDS; NaN where absent), ``ev`` the case's
+    :class:`~flatspin_jax.recovery.evaluate.Evaluation`."""
     keys = [_key(T, te) for T, te in cases]
-    todo = list(dict.fromkeys(k for k in keys if k not in _CACHE))
+    by_horizon: dict = {}
+    for k in dict.fromkeys(k for k in keys if k not in _CACHE):
+        by_horizon.setdefault(k[3], []).append(k)
     omega0 = flat_spin(spin_rpm=PAPER_SPIN_RPM)
-    for i in range(0, len(todo), _LANES):
-        chunk = todo[i:i + _LANES]
-        pad = chunk + [chunk[-1]] * (_LANES - len(chunk))
-        P = jnp.asarray(np.array([k[:3] for k in pad]), dtype=jnp.float64)
-        te = jnp.asarray(np.array([k[3] for k in pad]), dtype=jnp.float64)
-        m, code, ys, yev = _runs_jit(CRAFT, omega0, P, te)
-        fields = {f: np.asarray(getattr(m, f)) for f in m.__dataclass_fields__}
-        ys, yev, code = np.asarray(ys), np.asarray(yev), np.asarray(code)
-        for j, k in enumerate(chunk):
-            w = ys[j]
+    for te, todo in by_horizon.items():
+        evs = evaluate(CRAFT, omega0, np.array([k[:3] for k in todo]), t_end=te,
+                       samples=_SAMPLES)
+        for j, k in enumerate(todo):
+            e = evs.take(j)
             _CACHE[k] = {
-                "T": np.array(k[:3]), "t_end": k[3], "t": np.linspace(0.0, k[3], _SAMPLES),
-                "w": w, "dE": np.asarray(delta_E_max(CRAFT, jnp.asarray(w))),
-                "m": {f: v[j].item() for f, v in fields.items()},
-                "motion": MOTION_NAMES[int(code[j])], "code": int(code[j]), "w_ev": yev[j],
+                "T": np.array(k[:3]), "t_end": te, "t": np.linspace(0.0, te, _SAMPLES),
+                "w": e.w, "dE": np.asarray(delta_E_max(CRAFT, jnp.asarray(e.w))),
+                "m": {f: np.asarray(getattr(e.metrics, f)).item()
+                      for f in e.metrics.__dataclass_fields__},
+                "motion": MOTION_NAMES[int(e.code)], "code": int(e.code), "w_ev": e.w_events,
+                "ev": e,
             }
     return [_CACHE[k] for k in keys]
 
@@ -780,32 +765,34 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
 def _sweep_curve(torques, x, *, label, kind, fixed):
     """One torque line of Figs. 9-10: the runs of :func:`runs` against eq. (48), summarised
     by :func:`flatspin_jax.app.studies.fresnel_curve` (as the polar-sweep study)."""
-    res = runs([(T, 200.0) for T in torques])
-    return fresnel_curve(
-        CRAFT, OMEGA0, jax.vmap(constant_torque)(jnp.asarray(torques, dtype=float)), x,
-        dE_num=np.array([r["m"]["dE_max_final"] for r in res]),
-        dE_spread=np.array([r["m"]["dE_max_final_spread"] for r in res]),
-        t_sep=np.array([r["m"]["t_sep"] for r in res]),
-        motion=np.array([r["code"] for r in res]), label=label, kind=kind, fixed=fixed)
+    evs = [r["ev"] for r in runs([(T, 200.0) for T in torques])]
+    return fresnel_curve(CRAFT, OMEGA0, jax.tree.map(lambda *v: np.stack(v), *evs), x,
+                         label=label, kind=kind, fixed=fixed)
 
 
-def _sweep_item(out_dir, curves, *, fig_id, title, name, tags, caption, quick):
+def _sweep_item(out_dir, curves, *, number, title, points, quick, note=""):
+    """The item of Figs. ``number`` a,b (9 or 10) from its two ``curves``: the plot, the mean
+    absolute differences against 001 sec. 5.5 and the caption (``points`` says where the
+    curves were sampled, ``note`` is appended)."""
+    title = f"Figs. {number}. {title}"
     result = {"inertia": np.asarray(PAPER_INERTIA), "spin_rpm": PAPER_SPIN_RPM, "t_end": 200.0,
               "curves": curves, "paper_mean_abs_diff": dict(PAPER_MEAN_ABS_DIFF)}
     fig = plot_polar_sweep(result)
-    fig.suptitle(f"001 {title.split('.')[0]}: " + r"$\Delta E_{max}(\infty)$, numerical "
+    fig.suptitle(f"001 Figs. {number}: " + r"$\Delta E_{max}(\infty)$, numerical "
                  "(200 s tail estimate) vs Fresnel asymptote eq. (48); " + CRAFT_TXT, fontsize=10)
-    path = save_figure(fig, out_dir, name)
+    path = save_figure(fig, out_dir, f"001_fig{number}.png")
     nums = []
-    for c, (sub, tag) in zip(curves, tags, strict=True):
+    for c, sub in zip(curves, (f"{number}a", f"{number}b"), strict=True):
         nums.append(Number(f"{sub}/mean_abs_diff", f"Fig. {sub}: average |numerical - eq. 48| "
                            f"({c['label']})", c["mean_abs_diff_all"], "N m",
-                           MEAN_ABS_DIFF_001[c["label"]], errata=tag,
+                           MEAN_ABS_DIFF_001[c["label"]], errata=f"E-001-F{number}",
                            note=f"{len(c['x'])} uniform points, all recovered ones"
                                 f"{' (quick grid)' if quick else ''}; fast-only "
                                 f"{c['mean_abs_diff_fast']:.2f} N m; classes fast/slow/none "
                                 f"{c['n_fast']}/{c['n_slow']}/{c['n_no_recovery']}"))
-    return Item(fig_id, title, [path], nums, caption)
+    caption = (f"dE_max(inf): 200 s tail estimate at {points} (points coloured by motion "
+               f"class) against the Fresnel asymptote eq. (48) (dashed){note}.")
+    return Item(f"001-fig{number}", title, [path], nums, caption)
 
 
 @builder
@@ -814,13 +801,9 @@ def build_fig9(out_dir, *, quick=False, progress=False) -> Item:
     t2 = np.linspace(-50.0, 0.0, 11 if quick else 51)
     curves = [_sweep_curve([(t1, v) for v in t2], t2, label=f"T1={t1:g}", kind="T2",
                            fixed=t1) for t1 in (20.0, 30.0)]
-    return _sweep_item(out_dir, curves, fig_id="001-fig9", name="001_fig9.png",
-                       title="Figs. 9. Numerical and analytical dE_max(inf) for T2 in [-50, 0] "
-                             "N m (a: T1 = 20, b: T1 = 30 N m)",
-                       tags=[("9a", "E-001-F9"), ("9b", "E-001-F9")], quick=quick,
-                       caption=f"dE_max(inf): 200 s tail estimate at {len(t2)} values of T2 "
-                               "(points coloured by motion class) against the Fresnel "
-                               "asymptote eq. (48) (dashed).")
+    return _sweep_item(out_dir, curves, number=9, quick=quick, points=f"{len(t2)} values of T2",
+                       title="Numerical and analytical dE_max(inf) for T2 in [-50, 0] N m "
+                             "(a: T1 = 20, b: T1 = 30 N m)")
 
 
 @builder
@@ -832,13 +815,11 @@ def build_fig10(out_dir, *, quick=False, progress=False) -> Item:
     for mag in (30.0, 16.0):
         T = [tuple(float(v) for v in polar_torque(mag, math.radians(a))[:2]) for a in al]
         curves.append(_sweep_curve(T, al, label=f"|T|={mag:g}", kind="polar", fixed=mag))
-    return _sweep_item(out_dir, curves, fig_id="001-fig10", name="001_fig10.png",
-                       title="Figs. 10. Analytical and numerical dE_max(inf) under varying "
-                             "torque angle alpha (a: |T| = 30, b: |T| = 16 N m)",
-                       tags=[("10a", "E-001-F10"), ("10b", "E-001-F10")], quick=quick,
-                       caption=f"dE_max(inf): 200 s tail estimate at {len(al)} angles alpha "
-                               "(points coloured by motion class) against eq. (48) (dashed); "
-                               "no recovery at alpha = 0 for |T| = 16 N m < T*.")
+    return _sweep_item(out_dir, curves, number=10, quick=quick,
+                       points=f"{len(al)} angles alpha",
+                       title="Analytical and numerical dE_max(inf) under varying torque angle "
+                             "alpha (a: |T| = 30, b: |T| = 16 N m)",
+                       note="; no recovery at alpha = 0 for |T| = 16 N m < T*")
 
 
 ITEMS = {
