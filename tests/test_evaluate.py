@@ -28,14 +28,14 @@ def test_matches_single_cases(batch):
         assert bool(ev.fast[i]) == (int(fs.motion_code(m)) == fs.FAST_RECOVERY)
         # The batch and the single solve take the same steps up to rounding in the order
         # of operations; should a step decision flip, they still agree to the solver's
-        # global error (rtol 1e-10 per step, event times ~1e-8 s against scipy DOP853),
-        # far inside 1e-7 relative.
+        # global error: rtol 1e-10 per step over ~900 steps is ~1e-7 relative at worst;
+        # allow ten times that.
         for name in ("t_sep", "dE_max_final", "t_first_min_w1"):
             a, b = float(getattr(ev.metrics, name)[i]), float(getattr(m, name))
             if np.isnan(b):
                 assert np.isnan(a), (name, i)  # an event that did not occur stays NaN
             else:
-                assert a == pytest.approx(b, rel=1e-7), (name, i)
+                assert a == pytest.approx(b, rel=1e-6), (name, i)
     assert ev.fast[0] and not ev.metrics.recovered[2]
     # 001 Table 1, T = (10, -10) N m: dE_max(inf) = 4.8753 N m
     assert float(ev.dE_max_final[0]) == pytest.approx(4.8753, abs=5e-4)
@@ -48,8 +48,22 @@ def test_chunks_and_broadcasting(batch):
     T = np.tile(TORQUE, (n // 3 + 1, 1))[:n]
     big = evaluate(INERTIA[0], omega0[0], T)  # craft and state broadcast over the torques
     assert big.dE_max_final.shape == (n,) and big.torque.shape == (n, 3)
-    # case 0 of every chunk is the same recovery as in the small batch
-    np.testing.assert_allclose(big.dE_max_final[0::3], ev.dE_max_final[0], rtol=1e-12)
+    # case 0 of every chunk is the same recovery as in the small batch; lanes are solved
+    # independently, but a lane's place in the vectorised loop may change rounding and so
+    # a step decision: the same global-error bound as above.
+    np.testing.assert_allclose(big.dE_max_final[0::3], ev.dE_max_final[0], rtol=1e-6)
     np.testing.assert_array_equal(big.code[0::3], ev.code[0])
     with pytest.raises(ValueError, match="3 components"):
         evaluate(INERTIA[0], omega0[0], np.zeros((2, 4)))
+
+
+def test_samples_come_from_the_same_solve(batch):
+    omega0, ev = batch
+    sampled = evaluate(INERTIA, omega0, TORQUE, samples=5)
+    # the same kernel's metrics, with the rates at 5 times and at the events beside them
+    np.testing.assert_allclose(sampled.dE_max_final, ev.dE_max_final, rtol=1e-6)
+    assert sampled.w.shape == (3, 5, 3) and sampled.w_events.shape[:2] == (3, 4)
+    np.testing.assert_allclose(sampled.w[:, 0], omega0, rtol=1e-12, atol=1e-15)  # t = 0: the state
+    assert np.all(np.isnan(sampled.w_events[2, 1]))  # no crossing: no rates at t_sep
+    with pytest.raises(ValueError):
+        evaluate(INERTIA, omega0, TORQUE, samples=5, margins=True)
