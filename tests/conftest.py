@@ -1,6 +1,16 @@
-"""Test-wide precision: the library never flips global JAX flags; the tests do."""
+"""Test-wide precision: the library never flips global JAX flags; the tests do.
 
-import jax
+The CLI turns on JAX's persistent compilation cache in the user's cache folder; tests that
+call ``flatspin_jax.cli.main`` in-process would turn it on for the rest of their worker
+and write into that folder. Tests run without it (a fresh clone's timing, no writes into
+the user's home); the cache itself is tested in a subprocess of its own (tests/test_cli.py).
+"""
+
+import os
+
+os.environ.setdefault("FLATSPIN_NO_CACHE", "1")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

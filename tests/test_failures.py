@@ -521,3 +521,22 @@ def test_motion_names_keep_the_class_codes():
     assert MOTION_NAMES[0] == "no_recovery" and MOTION_NAMES[1] == "fast_recovery"
     assert MOTION_NAMES[2] == "slow_recovery" and MOTION_NAMES[UNFINISHED] == "unfinished"
     assert UNFINISHED not in (0, 1, 2) and zonemap.ZONE_NAMES[UNFINISHED] == "unfinished"
+
+
+def test_a_failed_solve_is_unfinished_not_a_class():
+    # The diffrax path under the same rule as the batch engine: 16 steps cannot reach 200 s,
+    # so the solve fails (ok False) and the result has no class (was "no_recovery").
+    import flatspin_jax as fs
+
+    m = recovery_metrics(Spacecraft(*PAPER_INERTIA), flat_spin(spin_rpm=5.0),
+                         jnp.array([10.0, -10.0, 0.0]),
+                         options=fs.SolverOptions(max_steps=16))
+    assert not bool(m.ok)
+    assert int(fs.motion_code(m)) == UNFINISHED and fs.motion_name(m) == "unfinished"
+    assert not bool(fs.recovery.classify.is_fast(m))
+
+
+def test_grid_5000_is_refused_with_its_memory():
+    # 5000 x 5000 cells at ~400 B each is ~9.3 GiB, above the 4 GiB guard: refused before work.
+    with pytest.raises(ValueError, match="GiB"):
+        zonemap.zone_map(Spacecraft(*PAPER_INERTIA), flat_spin(spin_rpm=5.0), grid=(5000, 5000))

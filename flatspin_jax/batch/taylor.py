@@ -97,7 +97,7 @@ from jax import lax
 from jaxtyping import ArrayLike
 
 from ..physics.body import Spacecraft
-from ..recovery.classify import UNFINISHED, motion_code_of
+from ..recovery.classify import motion_code_of
 from ..recovery.crossings import dip_screen, first_root, hermite_extremum
 
 __all__ = ["TaylorResult", "classify_batch", "taylor_order", "batch_inputs", "half_plane",
@@ -676,9 +676,8 @@ def classify_batch(
     # its bracket end (before the crossing's step) stands in for its time.
     t2_rule = np.where(np.isfinite(t2), t2,
                        np.where((n_min >= 2) & ~same2, out["r2H"], nan))
-    motion = np.asarray(motion_code_of(found, t_sep, t2_rule))
     # A lane cut off by a budget has no class (its crossing may still be ahead).
-    motion = np.where(out["ok"], motion, UNFINISHED)
+    motion = np.asarray(motion_code_of(found, t_sep, t2_rule, out["ok"]))
     return TaylorResult(motion=motion.astype(np.int32), t_sep=t_sep, t_first_min_w1=t1,
                         t_second_min_w1=t2, n_steps=out["n_steps"], ok=out["ok"])
 

@@ -31,27 +31,30 @@ __all__ = ["NO_RECOVERY", "FAST_RECOVERY", "SLOW_RECOVERY", "UNFINISHED", "MOTIO
            "motion_code", "motion_code_of", "motion_name", "is_fast", "is_slow", "is_recovered"]
 
 NO_RECOVERY, FAST_RECOVERY, SLOW_RECOVERY = 0, 1, 2
-#: Not a class: the code of a result whose solve stopped before its horizon (a step or
-#: iteration budget of the batch engine), so the class is unknown. :func:`motion_code_of`
-#: never returns it; the batch engine sets it where its ``ok`` flag is False.
+#: Not a class: the code of a result whose solve did not finish (a step or iteration
+#: budget ran out, the solver failed, or the input was invalid: ``ok`` False), so the class
+#: is unknown. :func:`motion_code_of` returns it wherever ``ok`` is False, in both engines.
 UNFINISHED = -1
 MOTION_NAMES = {NO_RECOVERY: "no_recovery", FAST_RECOVERY: "fast_recovery",
                 SLOW_RECOVERY: "slow_recovery", UNFINISHED: "unfinished"}
 
 
-def motion_code_of(recovered, t_sep, t_second_min_w1) -> Array:
-    """The rule on its three inputs (arrays of any shape, jax or numpy): ``recovered``
-    (a separatrix crossing within the horizon), ``t_sep`` [s] and ``t_second_min_w1`` [s]
-    (NaN: no second w1 minimum). Both engines call this, so the rule is written once."""
+def motion_code_of(recovered, t_sep, t_second_min_w1, ok=True) -> Array:
+    """The rule on its inputs (arrays of any shape, jax or numpy): ``recovered`` (a
+    separatrix crossing within the horizon), ``t_sep`` [s], ``t_second_min_w1`` [s] (NaN:
+    no second w1 minimum) and ``ok`` (the solve finished; else :data:`UNFINISHED`). Both
+    engines call this, so the rule is written once."""
     t2 = jnp.asarray(t_second_min_w1)
     slow = jnp.isfinite(t2) & (t2 < jnp.asarray(t_sep))
-    return jnp.where(jnp.asarray(recovered), jnp.where(slow, SLOW_RECOVERY, FAST_RECOVERY),
-                     NO_RECOVERY).astype(jnp.int32)
+    code = jnp.where(jnp.asarray(recovered), jnp.where(slow, SLOW_RECOVERY, FAST_RECOVERY),
+                     NO_RECOVERY)
+    return jnp.where(jnp.asarray(ok), code, UNFINISHED).astype(jnp.int32)
 
 
 def motion_code(metrics: RecoveryMetrics) -> Array:
     """Integer motion class (traceable, vmappable) of a metrics record."""
-    return motion_code_of(metrics.recovered, metrics.t_sep, metrics.t_second_min_w1)
+    return motion_code_of(metrics.recovered, metrics.t_sep, metrics.t_second_min_w1,
+                          metrics.ok)
 
 
 def is_fast(metrics: RecoveryMetrics) -> Array:
@@ -66,7 +69,8 @@ def is_slow(metrics: RecoveryMetrics) -> Array:
 
 def is_recovered(metrics: RecoveryMetrics) -> Array:
     """True for any recovery, fast or slow (traceable, vmappable)."""
-    return motion_code(metrics) != NO_RECOVERY
+    code = motion_code(metrics)
+    return (code == FAST_RECOVERY) | (code == SLOW_RECOVERY)
 
 
 def motion_name(metrics: RecoveryMetrics) -> str:
