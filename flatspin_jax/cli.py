@@ -866,7 +866,11 @@ def cmd_zones(args) -> int:
                                  max_steps=args.max_steps,
                                  progress=not args.json and sys.stderr.isatty())
     except (ValueError, RuntimeError) as err:  # other settings in --out, or a held lock
-        raise CLIError(str(err).splitlines()[0]) from None
+        msg = str(err).splitlines()[0]
+        # The library's advice names its keywords; a CLI user needs the flag.
+        msg = msg.replace("use another out_dir or resume=False",
+                          f"use another --out folder, or delete {args.out} to start again")
+        raise CLIError(msg) from None
     counts = r.counts()
     total = sum(counts.values())
     payload = {"counts": counts}

@@ -540,3 +540,16 @@ def test_grid_5000_is_refused_with_its_memory():
     # 5000 x 5000 cells at ~400 B each is ~9.3 GiB, above the 4 GiB guard: refused before work.
     with pytest.raises(ValueError, match="GiB"):
         zonemap.zone_map(Spacecraft(*PAPER_INERTIA), flat_spin(spin_rpm=5.0), grid=(5000, 5000))
+
+
+def test_cli_settings_mismatch_names_the_flag(tmp_path, capsys):
+    # A second zones run into the same --out with another horizon is refused, and the
+    # message says what differs and which flag to change (not the library's keywords).
+    out = str(tmp_path / "z")
+    assert cli.main(["zones", "--grid", "2", "--out", out, "--json"]) == 0
+    capsys.readouterr()
+    assert cli.main(["zones", "--grid", "2", "--t-end", "150", "--out", out, "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "t_end: 200.0 in the folder vs 150.0 now" in err[0]
+    assert "use another --out folder" in err[0] and "resume=False" not in err[0]
