@@ -117,11 +117,17 @@ def test_vmap_matches_loop():
     for i, p in enumerate(P):
         craft = Spacecraft(float(p[3]), float(p[4]), float(p[5]))
         one = _as_dict(recovery_metrics(craft, OMEGA0, jnp.asarray(p[:3], dtype=jnp.float64)))
+        # Same inputs, but the vectorised code may round differently, and a rounding
+        # change can flip one accept/reject decision of the step controller. Then the two
+        # solutions still agree to the solve's global error, ~n_steps x rtol = 1e3 x 1e-10
+        # of each quantity's scale: allow 1e-6 (and a step or two in the count).
         for k, v in one.items():
-            if v.dtype == bool or np.issubdtype(v.dtype, np.integer):
+            if k == "n_steps":
+                assert abs(int(batched[k][i]) - int(v)) <= 2, (i, k)
+            elif v.dtype == bool or np.issubdtype(v.dtype, np.integer):
                 assert batched[k][i] == v, (i, k)
             else:
-                np.testing.assert_allclose(batched[k][i], v, rtol=1e-10, atol=1e-10,
+                np.testing.assert_allclose(batched[k][i], v, rtol=1e-6, atol=1e-9,
                                            equal_nan=True, err_msg=f"lane {i} {k}")
         kinds.add(bool(one["recovered"]))
     assert kinds == {True, False}  # the batch really mixes recovery and none
