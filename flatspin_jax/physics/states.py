@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
-from .body import Spacecraft, energy, h_squared
+from .body import Spacecraft
 from .units import rpm_to_rad_s
 
 __all__ = [
@@ -117,8 +117,3 @@ def explicit_state(omega: ArrayLike) -> Array:
     if not bool(jnp.any(w != 0)):
         raise ValueError("omega0 is zero: there is no spin to recover")
     return w
-
-
-def state_summary(craft: Spacecraft, omega) -> dict:
-    """H0 [N m s] and E0 [N m] of a state (for reports and the CLI)."""
-    return {"H0": float(jnp.sqrt(h_squared(craft, omega))), "E0": float(energy(craft, omega))}
