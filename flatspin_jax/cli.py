@@ -733,9 +733,10 @@ def cmd_reproduce(args) -> int:
     if args.only and not r["items"]:
         raise CLIError(f"--only: no item named {' '.join(args.only)}")
     c = r["summary"]
-    lines = [f"Reproduced {len(r['items'])} items in {r['elapsed_s']:.0f} s: "
-             f"{c['ok']} numbers within the printed precision, {c['explained']} explained by "
-             f"ERRATA.md, {c['UNEXPLAINED']} unexplained, {c['computed']} computed only",
+    lines = [f"Reproduced {len(r['items'])} items in {r['elapsed_s']:.0f} s (distinct "
+             f"numbers): {c['reproduced']} reproduced, {c['explained']} explained by ERRATA.md, "
+             f"{c['UNEXPLAINED']} unexplained, {c['chosen']} chosen, {c['derived']} derived, "
+             f"{c['input']} input, {c['computed-only']} computed only",
              f"  report   {os.path.join(args.out, 'report.md')}",
              f"  numbers  {os.path.join(args.out, 'report.json')}"]
     for it in r["items"]:

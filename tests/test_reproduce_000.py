@@ -9,7 +9,7 @@ import re
 import pytest
 
 from flatspin_jax.analytic.published import TABLE1_000, TABLE1_001
-from flatspin_jax.reproduce.common import Item
+from flatspin_jax.reproduce.common import AGREES, Item
 
 ERRATA = os.path.join(os.path.dirname(__file__), os.pardir, "ERRATA.md")
 
@@ -68,7 +68,10 @@ def test_table1_against_published(items):
             assert float(n.published) == pub
             derived = DERIVED.get((case.replace("D", "C"), col))
             if derived is None:
-                assert n.status == "ok", (case, col, n.computed)
+                assert n.status in AGREES, (case, col, n.computed)
+                # the printed initial states are given or closed forms of nu_MAX and H0
+                want = "computed" if col in ("Oc2", "T1*", "u*") else n.kind
+                assert n.kind == want and n.kind in ("computed", "input", "derived")
             else:
                 assert n.status == "explained" and n.errata == "E-000-T1-CD"
                 assert n.computed == pytest.approx(derived, abs=1.5e-6 if col == "Oc2" else 1e-3)
@@ -83,8 +86,10 @@ def test_table1_against_published(items):
 
 def test_key_figure_numbers(items):
     nums = {(i.id, n.key): n for i in items.values() for n in i.numbers}
-    assert nums[("000-fig6", "u_sep")].status == "ok"  # 10.93 deg
-    assert nums[("000-fig12", "t_w1_max")].status == "ok"  # about 5.6 s
+    assert nums[("000-fig6", "u_sep")].status == "reproduced"  # 10.93 deg
+    assert nums[("000-fig12", "t_w1_max")].status == "reproduced"  # about 5.6 s
+    assert nums[("000-table1", "flat.u0")].status == "input"  # 90 deg, a definition
+    assert nums[("000-fig4", "T_max")].status == "derived"  # A dE / I_ref, eq. 22
     # t_u0 is 001 Table 1's t(w3 = 0) of the same run (E-000-F11)
     t_w3_001 = float(TABLE1_001["T*"]["times"][2])
     assert nums[("000-fig11", "t_u0")].computed == pytest.approx(t_w3_001, abs=2e-3)

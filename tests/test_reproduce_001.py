@@ -4,6 +4,7 @@ an errata tag, and Tables 1-2 agree with the published values (analytic.publishe
 
 from __future__ import annotations
 
+import math
 import os
 
 import jax
@@ -15,15 +16,18 @@ jax.config.update("jax_enable_x64", True)
 from reference import PAPER_INERTIA, flat_spin_state, reference_events  # noqa: E402
 
 from flatspin_jax.analytic.published import (  # noqa: E402
+    MEAN_ABS_DIFF_001,  # noqa: E402
     TABLE1_001,
     TABLE1_001_EVENTS,
     TABLE2_001,
 )
 from flatspin_jax.recovery.evaluate import EVENT_FIELDS  # noqa: E402
 from flatspin_jax.reproduce import paper001  # noqa: E402
+from flatspin_jax.reproduce.common import AGREES  # noqa: E402
 
 PAPER_ORDER = ["001-table1", "001-table2", "001-fig1", "001-fig2", "001-fig3", "001-fig4",
-               "001-fig5", "001-fig6", "001-fig7", "001-fig8", "001-fig9", "001-fig10"]
+               "001-fig5", "001-fig6", "001-fig7", "001-fig8", "001-fig9", "001-fig10",
+               "001-border"]
 
 
 @pytest.fixture(scope="module")
@@ -60,12 +64,18 @@ def test_table1_against_published(items):
     for col, spec in TABLE1_001.items():
         for (key, _), printed in zip(TABLE1_001_EVENTS, spec["times"], strict=True):
             n = nums[f"{col}/{key}"]
-            assert n.published == printed and n.status == "ok", (col, key, n.computed)
+            assert n.published == printed and n.status == "reproduced", (col, key, n.computed)
         for key, _ in TABLE1_001_EVENTS:
-            assert nums[f"{col}/w1@{key}"].status == "ok", (col, key)
-        assert nums[f"{col}/dE_initial"].status == "ok"
-        assert nums[f"{col}/dE_final"].status == "ok"
-        # t_s: the asymptotic secular line misses the printed digit (proposed E-001-T1-ts)
+            n = nums[f"{col}/w1@{key}"]
+            if col == "T*" and key == "t_first_min_w1":
+                # printed '~0': zero only at the exact T* (E-001-T1-Tstar)
+                assert n.status == "explained" and n.errata == "E-001-T1-Tstar"
+                assert 0.001 < n.computed < 0.002
+            else:
+                assert n.status == "reproduced", (col, key)
+        assert nums[f"{col}/dE_initial"].status == "derived"
+        assert nums[f"{col}/dE_final"].status == ("derived" if col == "T*" else "reproduced")
+        # t_s: the asymptotic secular line misses the printed digit (E-001-T1-ts)
         assert abs(nums[f"{col}/t_s"].deviation) < 0.005
 
 
@@ -78,13 +88,50 @@ def test_table2_against_published(items):
             n = nums[f"{a:g}/{q}"]
             assert n.published == printed
             tag = "E-001-T2-dE" if q == "dE" else paper001.TABLE2_ERRATA.get((a, q))
+            assert n.errata == tag
+            # half a unit of the printed digit, no wider: beyond it only with an entry
+            assert n.tolerance == pytest.approx(0.5 * 10.0 ** -(
+                len(printed.split(".")[1]) if "." in printed else 0))
             if tag is None:
-                assert n.status == "ok", (a, q, n.computed)
+                assert n.status == ("derived" if q in ("T1", "T2") else "reproduced"), (a, q)
             else:
-                assert n.errata == tag
-    # rows whose times reproduce: within one unit of the printed digit
-    assert abs(nums["50.5/t_sep"].computed - float(TABLE2_001[50.5][2])) <= 0.01
-    assert abs(nums["70/t_w3"].computed - float(TABLE2_001[70.0][3])) <= 1.0
+                assert n.status in AGREES + ("explained",)
+        assert nums[f"{a:g}/dE_short"].status == "computed-only"
+    assert abs(nums["50.5/t_sep"].computed - float(TABLE2_001[50.5][2])) <= 0.005
+
+
+def test_sec_5_5_averages_to_their_printed_digits(items):
+    # 001 sec. 5.5: sampled every 5 N m of T2 (Figs. 9) and every 5 deg of alpha (Figs.
+    # 10), averaged over every point (ERRATA E-001-F9, E-001-F10); the printed values are
+    # the averages cut to one decimal (Fig. 9's also round to them). The 200 s estimates
+    # move each average by less than 0.01 N m (E-001-F10), inside every margin below
+    # (the least: 7.025 is 0.025 from both 7.0 and 7.05).
+    assert paper001.FIG9_STEP_NM == 5.0 and paper001.FIG10_STEP_DEG == 5.0
+    got = {}
+    for fig in ("001-fig9", "001-fig10"):
+        for n in items[fig].numbers:
+            got[n.key.split("/")[0]] = n
+    for sub, label in (("9a", "T1=20"), ("9b", "T1=30"), ("10a", "|T|=30"),
+                       ("10b", "|T|=16")):
+        n, printed = got[sub], MEAN_ABS_DIFF_001[label]
+        assert n.published == printed
+        assert math.floor(n.computed * 10) / 10 == float(printed), (sub, n.computed)
+        if sub in ("9a", "9b"):
+            assert n.status == "chosen" and abs(n.computed - float(printed)) < 0.05
+        else:
+            assert n.status == "explained" and n.errata == "E-001-F10"
+    assert got["10b"].computed == pytest.approx(16.46, abs=0.01)
+
+
+def test_border_item(items):
+    nums = _by_key(items["001-border"])
+    b = nums["border_table2"]
+    # tests/test_border.py: the rule's border at 16 N m lies between 63.78 and 63.79 deg
+    assert 63.78 <= b.computed <= 63.79
+    assert b.status == "chosen" and b.tolerance_reason
+    assert nums["border_5_5"].status == "explained"
+    assert nums["border_5_5"].errata == "E-001-fastslow"
+    assert items["001-border"].caption.startswith("**The fast/slow rule is the package's")
 
 
 @pytest.mark.parametrize("T, t_end", [((10.0, -10.0), 200.0), ((10.0, 100.0), 150.0)])

@@ -186,6 +186,10 @@ TEXT_001 = {
     # eventually ends up oscillating about the asymptotic value dE_max(inf) ≈ 21 Nm".
     "fig5a_dE_initial": "54.83",
     "fig5a_dE_inf": "21",
+    # sec. 5.5 on Fig. 10b: "The numerical results between alpha = -50 deg and alpha = -60
+    # deg are very erratic because this region is essentially on the border between the
+    # fast and slow recoveries".
+    "erratic_alpha": ("50", "60"),
 }
 #: 001 sec. 5.5: the "average absolute differences" [N m] between the numerical
 #: dE_max(inf) and eq. (48), by torque line: Figs. 9a (T1 = 20), 9b (T1 = 30): "5.5 versus

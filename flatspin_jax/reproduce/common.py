@@ -1,9 +1,27 @@
 """What every reproduction item returns: its figures and its numbers, published beside
 computed. The report (report.py) collects the items of both papers.
 
-A published number is *explained* when it agrees to its printed precision (half a unit of
-its last printed digit, or a stated tolerance) or when an ERRATA.md entry (its tag, e.g.
-``E-001-T2-dE``) says why it does not.
+Each published number has a *kind* (what the code does to get it) and, from that and the
+comparison, a *status*:
+
+================  ==========================================================================
+status            meaning
+================  ==========================================================================
+reproduced        the code computes it (a simulation, a root, a fit) and the paper prints it;
+                  within the tolerance
+input             an echo of a given value or a definition (a caption's torque, u0 = 90 deg)
+derived           closed-form arithmetic of inputs (H0 = C Omega0, 16 cos alpha, A/C)
+chosen            within the tolerance, but it depends on a parameter the paper does not print
+                  and the reproduction picked (a figure's torque, a sampling)
+explained         beyond the tolerance, with an ERRATA.md entry (its tag, e.g.
+                  ``E-001-T2-dE``) that says why
+UNEXPLAINED       beyond the tolerance without one
+computed-only     the paper prints nothing to compare with
+================  ==========================================================================
+
+The tolerance is half a unit of the last printed digit (:func:`printed_tolerance`). A
+number printed as approximate ("~18", "about 5.6 s") or read off a figure may carry
+another tolerance, and then ``tolerance_reason`` says why, beside the value in the report.
 """
 
 from __future__ import annotations
@@ -20,8 +38,16 @@ from ..physics.body import delta_E_max
 from ..physics.dynamics import euler_rates
 from ..recovery.events import find_event
 
-__all__ = ["Number", "Item", "printed_tolerance", "timed", "builder", "save_figure",
-           "next_event", "event_times"]
+__all__ = ["KINDS", "STATUSES", "AGREES", "Number", "Item", "printed_tolerance", "timed",
+           "builder", "save_figure", "next_event", "event_times"]
+
+#: What the code does to get a number (module docstring).
+KINDS = ("computed", "input", "derived", "chosen")
+#: Every status a number can have, in the report's order (module docstring).
+STATUSES = ("reproduced", "chosen", "explained", "UNEXPLAINED", "derived", "input",
+            "computed-only")
+#: The statuses of a published number that agrees within its tolerance.
+AGREES = ("reproduced", "chosen", "derived", "input")
 
 
 def printed_tolerance(text: str) -> float:
@@ -38,9 +64,10 @@ def printed_tolerance(text: str) -> float:
 @dataclass
 class Number:
     """One compared number. ``published`` is the text as printed (None for a value the
-    paper does not print, e.g. read off a figure's description); ``tolerance`` defaults to
-    half a unit of its last printed digit; ``errata`` the ERRATA.md tag that explains a
-    deviation beyond it."""
+    paper does not print); ``kind`` one of :data:`KINDS` (module docstring); ``tolerance``
+    defaults to half a unit of its last printed digit, and any other tolerance needs its
+    ``tolerance_reason``; ``errata`` the ERRATA.md tag that explains a deviation beyond it
+    (or that a number within it relies on)."""
 
     key: str
     label: str
@@ -50,11 +77,21 @@ class Number:
     tolerance: float | None = None
     errata: str | None = None
     note: str = ""
+    kind: str = "computed"
+    tolerance_reason: str = ""
 
     def __post_init__(self):
         self.computed = float(self.computed)
-        if self.published is not None and self.tolerance is None:
-            self.tolerance = printed_tolerance(self.published)
+        if self.kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r} ({self.key})")
+        if self.published is not None:
+            half = printed_tolerance(self.published)
+            if self.tolerance is None:
+                self.tolerance = half
+            elif not math.isclose(self.tolerance, half) and not self.tolerance_reason:
+                raise ValueError(f"{self.key}: tolerance {self.tolerance} is not half a unit "
+                                 f"of the printed {self.published!r} ({half}); give its "
+                                 "tolerance_reason")
 
     @property
     def deviation(self) -> float | None:
@@ -69,13 +106,22 @@ class Number:
 
     @property
     def status(self) -> str:
-        """'ok' (within the printed precision), 'explained' (beyond it, with an errata
-        entry), 'UNEXPLAINED' (beyond it without one), or 'computed' (nothing published)."""
+        """One of :data:`STATUSES` (module docstring): the kind where the number agrees
+        within its tolerance ('reproduced' for a computed one), 'explained' or
+        'UNEXPLAINED' where it does not, 'computed-only' where nothing is published."""
         if self.published is None:
-            return "computed"
+            return "computed-only"
         if self.within:
-            return "ok"
+            return "reproduced" if self.kind == "computed" else self.kind
         return "explained" if self.errata else "UNEXPLAINED"
+
+    @property
+    def identity(self) -> tuple:
+        """What makes two entries one number for the counts: the status, the unit and the
+        computed value to 10 significant digits (T1* = 16.22 N m printed in six places is
+        one reproduced number; its slip '14.13' beside the reproduced '14.12' is one
+        explained and one reproduced)."""
+        return (self.status, self.unit, f"{self.computed:.10g}")
 
     def to_json(self) -> dict:
         d = asdict(self)

@@ -54,7 +54,7 @@ from ..physics.torque import constant_torque
 from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rpm_to_rad_s
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, NO_RECOVERY, motion_name
 from ..recovery.events import metrics_from_trajectory, recovery_metrics
-from .common import Item, Number, builder, event_times, save_figure
+from .common import AGREES, Item, Number, builder, event_times, save_figure
 
 __all__ = ["ITEMS"] + [
     "build_table1", "build_fig3", "build_fig4", "build_fig5", "build_fig6", "build_fig8",
@@ -86,6 +86,15 @@ _TABLE1_LABELS = {
 }
 TABLE1_COLUMNS = tuple((c, *_TABLE1_LABELS[c]) for c in TABLE1_000_COLUMNS)
 #: Table 1 entries beyond the printed precision and the ERRATA.md entry explaining each.
+#: What the code does for each column of 000 Table 1 (common.KINDS): the initial rates and u0
+#: are given (0, 90 deg) or closed forms of nu_MAX and H0 (eqs. 29-32, 16b); Omega_c^2, T1*
+#: and u* are the roots of eqs. (25)-(27).
+def _table1_kind(case, col, value):
+    if col in ("w10", "w20", "w30", "u0"):
+        return "input" if value == 0.0 or (col == "u0" and value == 90.0) else "derived"
+    return "computed"
+
+
 TABLE1_ERRATA = {
     ("1C", "w10"): "E-000-T1-w10", ("1D", "w10"): "E-000-T1-w10",
     ("1C", "Oc2"): "E-000-T1-CD", ("1D", "Oc2"): "E-000-T1-CD",
@@ -244,15 +253,18 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
         for (col, label, unit), pub in zip(TABLE1_COLUMNS, printed, strict=True):
             numbers.append(Number(
                 f"{case}.{col}", f"{case} {label}", comp[col], unit, published=pub,
-                errata=TABLE1_ERRATA.get((case, col))))
+                errata=TABLE1_ERRATA.get((case, col)),
+                kind=_table1_kind(case, col, round(float(comp[col]), 9))))
     numbers.insert(0, Number("H0", f"H0 = C x {_RPM} (column head)", _H0(craft), "N m s",
-                             published=TABLE1_000_H0))
+                             published=TABLE1_000_H0, kind="derived"))
     for nu, (E0_p, dE_p) in TABLE1_000_LEVELS.items():
         w0 = _state(craft, f"{1 if nu == 20 else 2}A")
         numbers.append(Number(f"nu{nu:g}.E0", f"E0 at nu_MAX = {nu:g} deg (eq. 30a)",
-                              _f(fs.energy(craft, w0)), "N m", published=E0_p))
+                              _f(fs.energy(craft, w0)), "N m", published=E0_p,
+                              kind="derived"))
         numbers.append(Number(f"nu{nu:g}.dE", f"dE at nu_MAX = {nu:g} deg (eq. 10b)",
-                              _f(ma.delta_E(craft, w0)), "N m", published=dE_p))
+                              _f(ma.delta_E(craft, w0)), "N m", published=dE_p,
+                              kind="derived"))
     # the text after the table
     numbers += [
         Number("text.1C_vs_flat", "text: 1C/1D T1* '14.13 versus 16.22'", rows["1C"]["T1*"],
@@ -321,6 +333,10 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
     cells, colours = [], []
     by_key = {n.key: n for n in numbers}
     fill = {"ok": "#e8f5e9", "explained": "#fff3c4", "UNEXPLAINED": "#ffcdd2"}
+
+    def shade(n):
+        return "ok" if n.status in AGREES else n.status
+
     for case, printed in TABLE1_000.items():
         row, col_row = [case], ["white"]
         for (col, _, _), pub in zip(TABLE1_COLUMNS, printed, strict=True):
@@ -328,11 +344,12 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
             dec = len(pub.split(".")[1]) if "." in pub else 0
             dec = max(dec, 2) if col in ("u0", "u*") else dec
             dec = 4 if col in ("w10", "w20", "w30") else dec
-            txt = f"{n.computed:.{dec + (1 if n.status != 'ok' else 0)}f}"
-            if n.status != "ok":
+            agrees = n.status in AGREES
+            txt = f"{n.computed:.{dec + (0 if agrees else 1)}f}"
+            if not agrees:
                 txt += f"\n(printed {pub})"
             row.append(txt)
-            col_row.append(fill[n.status])
+            col_row.append(fill[shade(n)])
         cells.append(row)
         colours.append(col_row)
     tab = axt.table(cellText=cells, colLabels=head, cellColours=colours, loc="center",
@@ -511,24 +528,25 @@ def build_fig4(out_dir, *, quick=False, progress=False) -> Item:
     E0 = _f(fs.energy(craft, w0))
     numbers = [
         Number("T_no", "dashed curve: no recovery torque", T_no, "N m",
-               published=TEXT_000["T1_fig4_no_recovery"],
+               published=TEXT_000["T1_fig4_no_recovery"], kind="input",
                note="the paper's choice; simulation confirms no recovery"),
         Number("T1_star", "red curve: critical torque T1* (eqs. 26-27)", T1s, "N m",
                published=TEXT_000["T1_star"]),
         Number("u_star", "u* where w1 touches 0 (eq. 27)", math.degrees(us), "deg",
                published=TEXT_000["u_star"]),
         Number("T_max", "blue curve: largest critical torque (eq. 22)", T_suff, "N m",
-               published=TEXT_000["T1_max"]),
+               published=TEXT_000["T1_max"], kind="derived", note="A dE / I_ref"),
         Number("T_25", "purple curve: torque without extrema", T_25, "N m",
-               published=TEXT_000["T1_fig4_no_extrema"]),
-        Number("H0", "eq. (24) H0", _H0(craft), "N m s", published=EQ24_000["H0"]),
-        Number("E0", "eq. (24) E0", E0, "N m", published=EQ24_000["E0"]),
+               published=TEXT_000["T1_fig4_no_extrema"], kind="input"),
+        Number("H0", "eq. (24) H0", _H0(craft), "N m s", published=EQ24_000["H0"],
+               kind="derived"),
+        Number("E0", "eq. (24) E0", E0, "N m", published=EQ24_000["E0"], kind="derived"),
         Number("dE", "eq. (24) dE", _f(ma.delta_E(craft, w0)), "N m",
-               published=EQ24_000["dE"]),
+               published=EQ24_000["dE"], kind="derived"),
         Number("Oc2", "eq. (24) Omega_c^2 at T1*", _f(ma.Omega_c2(craft, w0, T1s)),
                "rad^2/s^2", published=EQ24_000["Oc2"]),
         Number("u0", "u0 (eq. 16b)", _deg(ma.u0(craft, w0)), "deg",
-               published=TABLE1_000["flat"][3]),
+               published=TABLE1_000["flat"][3], kind="input"),
     ] + numbers
     return Item("000-fig4", "Fig. 4 - recovery options from pure flat spin at 5 rpm", [path],
                 numbers,
@@ -587,9 +605,10 @@ def build_fig5(out_dir, *, quick=False, progress=False) -> Item:
         Number("u_star", "u* (eq. 27)", math.degrees(us), "deg",
                published=TEXT_000["u_star"]),
         Number("T_max", "maximum possible critical torque (eq. 22)", T_suff, "N m",
-               published=TEXT_000["T1_max"]),
+               published=TEXT_000["T1_max"], kind="derived", note="A dE / I_ref"),
         Number("u_T_max", "u of the maximum possible critical torque",
-               float(d[np.argmax(ext)]), "deg", published=TEXT_000["u_T1_max"]),
+               float(d[np.argmax(ext)]), "deg", published=TEXT_000["u_T1_max"],
+               kind="derived", note="the maximum of sin 2u"),
         Number("u_max_w1sq", "u of the first maximum of w1^2 at T1*",
                math.degrees(u_max_branch), "deg"),
         Number("max_eq25", "max over u of eq. (25) (= T1*)", float(np.max(zr)), "N m",
@@ -726,7 +745,7 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
             Number(f"{case}.u_star", f"{case}: u(w1 = 0)", math.degrees(us), "deg",
                    published=TABLE1_000[case][6], errata="E-000-T1-CD"),
             Number(f"{case}.u0", f"{case}: starting point u0", _deg(ma.u0(craft, w0)), "deg",
-                   published=TABLE1_000[case][3]),
+                   published=TABLE1_000[case][3], kind="input"),
         ]
         if case == "1D":
             # u_max: the root of w1^2(u) = 0 above u0, at T1* (as ERRATA E-000-uD)
@@ -961,7 +980,8 @@ def build_fig12(out_dir, *, quick=False, progress=False) -> Item:
     path = save_figure(fig, out_dir, "000_fig12.png")
     numbers = [
         Number("t_w1_max", "time of the local maximum of w1", t_max, "s",
-               published=TEXT_000["t_w1_max"], note="'after about 5.6 s'"),
+               published=TEXT_000["t_w1_max"], tolerance=0.05,
+               tolerance_reason="'after about 5.6 s': half a unit of the printed digit"),
         Number("w1_max", "local maximum of w1", w1_max, "rad/s"),
         Number("w1_min", "following minimum of w1 (near 0)", w1_min, "rad/s"),
         Number("slope", "late slope of w1 (last 40 s)", slope, "rad/s^2"),
@@ -1021,7 +1041,7 @@ def build_fig13(out_dir, *, quick=False, progress=False) -> Item:
     path = save_figure(fig, out_dir, "000_fig13.png")
     numbers = [
         Number("T1", "torque 'marginally too weak'", T1_WEAK, "N m",
-               published=TEXT_000["T1_weak"],
+               published=TEXT_000["T1_weak"], kind="input",
                note=f"T1* = {T1s:.6f} N m"),
         Number("period", "period of the no-recovery motion", period, "s"),
         Number("u_min", "u_min of the oscillation", math.degrees(u_min), "deg"),
@@ -1299,9 +1319,10 @@ def build_figA1(out_dir, *, quick=False, progress=False) -> Item:
     resid = _f(ma.inor_curve_residual(x_p, y_p, I_nor_p))
     numbers = [
         Number("x_paper", "text: the curve I_nor = A/C of the paper craft",
-               _f(craft.A / craft.C), "-", published=TEXT_000["I_nor_A_over_C"]),
+               _f(craft.A / craft.C), "-", published=TEXT_000["I_nor_A_over_C"],
+               kind="derived"),
         Number("I_nor_upper", "text: upper curve of the band A < I_ref < C (I_ref = C)",
-               1.0, "-", published=TEXT_000["I_nor_C"],
+               1.0, "-", published=TEXT_000["I_nor_C"], kind="input",
                note="I_nor = 1 is I_ref = C by eq. (A.2)"),
         Number("I_nor_paper", "I_nor = I_ref/C of the paper craft (eq. A.2)", I_nor_p, "-",
                note="> 1: the paper craft has I_ref > C"),

@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import math
 
+import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -49,13 +50,15 @@ from ..physics.torque import constant_torque, polar_torque
 from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rad_s_to_rpm, rpm_to_rad_s
 from ..recovery.classify import MOTION_NAMES
 from ..recovery.evaluate import evaluate
-from ..recovery.simulate import simulate
+from ..recovery.simulate import SolverOptions, simulate
 from .common import Item, Number, builder, next_event, save_figure
 from .common import printed_tolerance as common_tol
 
-__all__ = ["ITEMS", "runs", "TABLE2_ERRATA", "QUICK_TABLE2_ROWS"] + [
+__all__ = ["ITEMS", "runs", "TABLE2_ERRATA", "QUICK_TABLE2_ROWS", "FIG9_STEP_NM",
+           "FIG10_STEP_DEG", "SHORT_WINDOW_S", "BORDER_ALPHAS", "BORDER_T_LONG",
+           "border_alpha"] + [
     f"build_{n}" for n in ("table1", "table2", "fig1", "fig2", "fig3", "fig4", "fig5",
-                           "fig6", "fig7", "fig8", "fig9", "fig10")]
+                           "fig6", "fig7", "fig8", "fig9", "fig10", "border")]
 
 CRAFT = Spacecraft.paper()
 OMEGA0 = rpm_to_rad_s(PAPER_SPIN_RPM)  # rad/s
@@ -189,9 +192,12 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
             nums.append(Number(f"{col}/{key}", f"{label}, time ({col})", m[key], "s", tp,
                                errata=tag))
             if wp is None:
-                nums.append(Number(f"{col}/w1@{key}", f"{label}, w1 ({col}), printed ~0",
-                                   wev[0], "rad/s", "0", tolerance=0.005, errata=tag,
-                                   note="printed '~0': the minimum just grazes zero at T*"))
+                nums.append(Number(
+                    f"{col}/w1@{key}", f"{label}, w1 ({col}), printed ~0", wev[0], "rad/s",
+                    "0", tolerance=0.0005, errata=tag,
+                    tolerance_reason="'~0' in a column printed to 3 decimals: 0.000",
+                    note="zero only at the exact T*; at 16.2203 N m the minimum is "
+                         f"{wev[0]:.4f} rad/s"))
             else:
                 nums.append(Number(f"{col}/w1@{key}", f"{label}, w1 ({col})", wev[0],
                                    "rad/s", wp, errata=tag))
@@ -202,9 +208,14 @@ def build_table1(out_dir, *, quick=False, progress=False) -> Item:
                            note="asymptotic secular line (events.py estimator, <= 1e-3 s from "
                                 "1500-3000 s runs: 49.1402 / 31.3657 s)"))
         nums.append(Number(f"{col}/dE_initial", f"dE_max initial ({col})",
-                           m["dE_max_initial"], "N m", spec["dE"][0]))
+                           m["dE_max_initial"], "N m", spec["dE"][0], kind="derived",
+                           note="H0^2/2A - E0 of the flat spin"))
+        # Under T = (T1, 0, 0) dE_max is a first integral (000 eqs. 10b, 19): the printed
+        # final value is the initial one, whatever the simulation does.
         nums.append(Number(f"{col}/dE_final", f"dE_max final ({col})", m["dE_max_final"],
-                           "N m", spec["dE"][1], errata=tag))
+                           "N m", spec["dE"][1], errata=tag,
+                           kind="derived" if col == "T*" else "computed",
+                           note="a first integral under T2 = 0" if col == "T*" else ""))
         rows += [("t_s [s]", col, spec["t_s"], f"{m['t_s']:.3f}"),
                  ("dE_max initial / final [N m]", col, f"{spec['dE'][0]} / {spec['dE'][1]}",
                   f"{m['dE_max_initial']:.3f} / {m['dE_max_final']:.3f}")]
@@ -251,7 +262,16 @@ TABLE2_ERRATA = {
     (55.0, "T2"): "E-001-T2-55", (55.0, "t_min"): "E-001-T2-55",
     (55.0, "t_sep"): "E-001-T2-55", (55.0, "t_w3"): "E-001-T2-55",
     (50.0, "t_w3"): "E-001-T2-50", (65.0, "t_w3"): "E-001-T2-65",
+    # printed times beyond half a unit of their last digit that no torque reproduces
+    (31.08, "t_sep"): "E-001-T2-times", (31.08, "t_w3"): "E-001-T2-times",
+    (40.0, "t_sep"): "E-001-T2-times", (45.0, "t_min"): "E-001-T2-times",
+    (50.0, "t_min"): "E-001-T2-times", (50.0, "t_sep"): "E-001-T2-times",
+    (70.0, "t_sep"): "E-001-T2-times", (70.0, "t_w3"): "E-001-T2-times",
 }
+#: The short window [t_end - SHORT_WINDOW_S, t_end] [s] over which the raw mean of
+#: dE_max(t) is shown beside the tail estimate (ERRATA E-001-T2-dE: such means do not give
+#: the printed column either).
+SHORT_WINDOW_S = 10.0
 QUICK_TABLE2_ROWS = (31.08, 50.5, 55.0, 70.0)
 
 
@@ -308,25 +328,27 @@ def build_table2(out_dir, *, quick=False, progress=False) -> Item:
                   "dE": "dE_max(inf)"}
         row_nums = []
         for q in ("T1", "T2", "t_min", "t_sep", "t_w3", "dE"):
-            tol = None
+            tol, why = None, ""
             if q == "dE" and a in TABLE2_001_APPROXIMATE:
-                tol = 1.0  # printed "~18", "~8"
-            if q in ("t_min", "t_sep", "t_w3"):
-                tol = 2 * common_tol(pub[q])  # one unit of the last digit (rounded inputs,
-                # truncated outputs: E-001-T2-50), as tests/test_paper_001.py
+                tol, why = common_tol(pub[q]), "'~': the paper gives no other precision"
             tag = "E-001-T2-dE" if q == "dE" else TABLE2_ERRATA.get((a, q))
             note = ""
             if q == "dE":
-                note = (f"200 s tail estimate (spread {m['dE_max_final_spread']:.2g}); the "
-                        "printed values are short-window approximations")
+                note = (f"200 s tail estimate (spread {m['dE_max_final_spread']:.2g})")
             if q in ("T1", "T2") and a == 70.0:
                 note = "printed '5.4715.03' (lost separator, E-001-T2-70)"
             if a == 31.08 and q not in ("T1", "T2"):
                 note = f"simulated at the printed ({T1p}, {T2p}) N m (E-001-T2-31)"
             n = Number(f"{a:g}/{q}", f"-alpha = {a:g} deg: {labels[q]}", vals[q], units[q],
-                       pub[q], tolerance=tol, errata=tag, note=note)
+                       pub[q], tolerance=tol, tolerance_reason=why, errata=tag, note=note,
+                       kind="derived" if q in ("T1", "T2") else "computed")
             row_nums.append(n)
         nums += row_nums
+        late = r["t"] >= r["t_end"] - SHORT_WINDOW_S
+        nums.append(Number(f"{a:g}/dE_short", f"-alpha = {a:g} deg: mean of dE_max(t) over "
+                           f"the last {SHORT_WINDOW_S:g} s of 200 s (printed {dEp})",
+                           float(np.mean(r["dE"][late])), "N m",
+                           note="a short-window reading, for comparison (E-001-T2-dE)"))
         digits = [max(_dec(n.published), 3 if n is row_nums[-1] else 2) for n in row_nums]
         rows.append([f"{a:g}"] + [f"{n.published} | {n.computed:.{d}f}"
                                   for n, d in zip(row_nums, digits, strict=True)]
@@ -354,7 +376,13 @@ def build_table2(out_dir, *, quick=False, progress=False) -> Item:
     return Item("001-table2", "Table 2. Results for varying angle alpha and torque magnitude "
                 "16 N m", [path], nums,
                 "Event times, dE_max(inf) (200 s tail estimate) and motion class along |T| = "
-                "16 N m; the printed T1, T2 are compared with 16 (cos, sin) alpha. "
+                "16 N m; the printed T1, T2 are compared with 16 (cos, sin) alpha. The 200 s "
+                "tail estimate has converged for every fast row but not for row 70, whose "
+                "crossing at 50.9 s leaves a short tail: 0.052 against 0.084 N m from 600 s "
+                "runs (001-border); that is the estimator's fixed horizon, not the paper "
+                "(ERRATA E-001-T2-dE). The dE_short rows show the mean of dE_max(t) over the "
+                f"last {SHORT_WINDOW_S:g} s: a short window does not give the printed column "
+                "either. "
                 + ("Quick mode: rows " + ", ".join(f"{a:g}" for a in alphas) + "."
                    if quick else "All rows."))
 
@@ -406,9 +434,9 @@ def build_fig1(out_dir, *, quick=False, progress=False) -> Item:
                   frameon=False)
         ax.set_title(f"Fig. 1{tag}: $T_1$ = {T[0]:g} N m, $T_2$ = {T[1]:g} N m", fontsize=10)
         nums += [Number(f"1{tag}/T1", f"Fig. 1{tag} T1 (caption)", T[0], "N m",
-                        TEXT_001["fig1_T1"]),
+                        TEXT_001["fig1_T1"], kind="input"),
                  Number(f"1{tag}/T2", f"Fig. 1{tag} T2 (caption)", T[1], "N m",
-                        TEXT_001[f"fig1{tag}_T2"]),
+                        TEXT_001[f"fig1{tag}_T2"], kind="input"),
                  Number(f"1{tag}/w1C", f"Fig. 1{tag} ellipse centre w1C (eq. 14a)", c[0],
                         "rad/s"),
                  Number(f"1{tag}/w2C", f"Fig. 1{tag} ellipse centre w2C (eq. 14b)", c[1],
@@ -509,7 +537,7 @@ def build_fig6(out_dir, *, quick=False, progress=False) -> Item:
     path = save_figure(fig, out_dir, "001_fig6.png", dpi=110)
     g = run(GREEN, 200.0)
     nums = [Number("green_norm", "|T| of the green dot T = (10, -10) N m (001 sec. 4)",
-                   math.hypot(*GREEN), "N m", TEXT_001["green_norm"]),
+                   math.hypot(*GREEN), "N m", TEXT_001["green_norm"], kind="derived"),
             Number("T_star", "T* (red dot, 001 sec. 4)", z.T_star, "N m", TEXT_001["T_star"],
                    errata="E-001-T1-Tstar"),
             Number("green_t_sep", "t_sep of the green dot (fast recovery)", g["m"]["t_sep"],
@@ -555,10 +583,10 @@ def build_fig3(out_dir, *, quick=False, progress=False) -> Item:
     w = r["w"]
     half = r["t"] >= 0.5 * te
     amp = np.max(np.abs(w[half]), axis=0)
-    nums = [Number("T1", "T1 (caption)", T[0], "N m", TEXT_001["fig3_T"][0]),
-            Number("T2", "T2 (caption)", T[1], "N m", TEXT_001["fig3_T"][1]),
+    nums = [Number("T1", "T1 (caption)", T[0], "N m", TEXT_001["fig3_T"][0], kind="input"),
+            Number("T2", "T2 (caption)", T[1], "N m", TEXT_001["fig3_T"][1], kind="input"),
             Number("w30", "w3(0) (caption)", rad_s_to_rpm(w[0, 2]), "rpm",
-                   TEXT_001["fig3_w30_rpm"]),
+                   TEXT_001["fig3_w30_rpm"], kind="input"),
             Number("recovered", "separatrix crossed by t_end (1 = yes)",
                    float(r["m"]["recovered"]), "", note=r["motion"]),
             Number("max_w1_late", f"max |w1| over [{te / 2:g}, {te:g}] s", amp[0], "rad/s"),
@@ -607,12 +635,13 @@ def build_fig4(out_dir, *, quick=False, progress=False) -> Item:
     note = "torque of Fig. 4a not printed; T = (11, -2) N m chosen"
     t4a, t4a_w3 = TEXT_001["fig4a_t_first_pos_min_w1"], TEXT_001["fig4a_t_w3_zero"]
     t4b = TEXT_001["fig4b_t_w3_zero_after"]
+    why = "'t ~ ...': a time read off the figure, to half a unit of its tens"
     nums = [Number("4a/t_first_pos_min_w1",
                    f"Fig. 4a: first positive minimum of w1 (t ~ {t4a} s)", tpm, "s", t4a,
-                   tolerance=5.0, note=note + f"; '~{t4a}' taken as +-5 s"),
+                   tolerance=5.0, tolerance_reason=why, kind="chosen", note=note),
             Number("4a/t_w3_zero", f"Fig. 4a: crossing w3 = 0 (t ~ {t4a_w3} s)",
-                   ra["m"]["t_w3_zero"], "s", t4a_w3, tolerance=5.0,
-                   note=note + f"; '~{t4a_w3}' taken as +-5 s"),
+                   ra["m"]["t_w3_zero"], "s", t4a_w3, tolerance=5.0, tolerance_reason=why,
+                   kind="chosen", note=note),
             Number("4b/t_w3_zero", f"Fig. 4b: crossing w3 = 0 (paper: t > {t4b} s)",
                    rb["m"]["t_w3_zero"], "s",
                    note="torque of Fig. 4b not printed; T = (2, -10) N m chosen; printed "
@@ -663,9 +692,10 @@ def build_fig5(out_dir, *, quick=False, progress=False) -> Item:
     fig.tight_layout()
     path = save_figure(fig, out_dir, "001_fig5.png")
     nums = [Number("5a/dE_initial", "Fig. 5a: initial dE_max", ra["m"]["dE_max_initial"], "N m",
-                   TEXT_001["fig5a_dE_initial"]),
+                   TEXT_001["fig5a_dE_initial"], kind="derived"),
             Number("5a/dE_inf", f"Fig. 5a: asymptotic dE_max(inf) ~ {TEXT_001['fig5a_dE_inf']}",
-                   ra["m"]["dE_max_final"], "N m", TEXT_001["fig5a_dE_inf"],
+                   ra["m"]["dE_max_final"], "N m", TEXT_001["fig5a_dE_inf"], kind="chosen",
+                   tolerance=0.5, tolerance_reason="'≈ 21': half a unit of the printed digit",
                    note="torque of Fig. 5a not printed; T = (20, -20) N m chosen"),
             Number("5b/dE_inf", "Fig. 5b: dE_max(inf)", rb["m"]["dE_max_final"], "N m",
                    note="torque of Fig. 5b not printed; T = (30, 10) N m chosen"),
@@ -762,46 +792,83 @@ def build_fig8(out_dir, *, quick=False, progress=False) -> Item:
 # -- Figs. 9 and 10: dE_max(inf) against the Fresnel asymptote --------------------------------
 
 
+#: The sampling of 001 sec. 5.5's averages: every 5 N m of T2 in [-50, 0] (Figs. 9) and
+#: every 5 deg of alpha in [-70, 0] (Figs. 10). The paper does not print it; these steps
+#: give all four printed averages (ERRATA E-001-F9, E-001-F10).
+FIG9_STEP_NM = 5.0
+FIG10_STEP_DEG = 5.0
+
+
 def _sweep_curve(torques, x, *, label, kind, fixed):
     """One torque line of Figs. 9-10: the runs of :func:`runs` against eq. (48), summarised
-    by :func:`flatspin_jax.app.studies.fresnel_curve` (as the polar-sweep study)."""
-    evs = [r["ev"] for r in runs([(T, 200.0) for T in torques])]
-    return fresnel_curve(CRAFT, OMEGA0, jax.tree.map(lambda *v: np.stack(v), *evs), x,
-                         label=label, kind=kind, fixed=fixed)
+    by :func:`flatspin_jax.app.studies.fresnel_curve` (as the polar-sweep study), plus
+    ``mean_abs_diff_paper``: the mean of |numerical - eq. 48| [N m] over *every* sampled
+    point, where a point without a recovery under T2 = 0 counts with its dE_max, a first
+    integral under T1 alone (000 eqs. 10b, 19), so its asymptote is dE_max(0); eq. (48)
+    gives the same value there (T2 = 0), so it adds a zero difference. That is the point
+    alpha = 0 of Fig. 10b (|T| = 16 N m < T*)."""
+    rs = runs([(T, 200.0) for T in torques])
+    evs = [r["ev"] for r in rs]
+    c = fresnel_curve(CRAFT, OMEGA0, jax.tree.map(lambda *v: np.stack(v), *evs), x,
+                      label=label, kind=kind, fixed=fixed)
+    num = np.array(c["dE_num"], float)
+    constant = ~np.isfinite(num) & (np.asarray(c["torque"])[:, 1] == 0.0)
+    num[constant] = [r["m"]["dE_max_initial"] for r, k in zip(rs, constant, strict=True) if k]
+    diff = np.abs(num - np.asarray(c["dE_fresnel"], float))
+    c["mean_abs_diff_paper"] = float(np.mean(diff)) if np.all(np.isfinite(diff)) else math.nan
+    c["n_constant"] = int(np.sum(constant))
+    return c
 
 
-def _sweep_item(out_dir, curves, *, number, title, points, quick, note=""):
+def _truncated(x, printed):
+    """``x`` cut (not rounded) to the decimals of ``printed``."""
+    d = _dec(printed)
+    return math.floor(x * 10 ** d) / 10 ** d
+
+
+def _sweep_item(out_dir, curves, *, number, title, points, note=""):
     """The item of Figs. ``number`` a,b (9 or 10) from its two ``curves``: the plot, the mean
     absolute differences against 001 sec. 5.5 and the caption (``points`` says where the
     curves were sampled, ``note`` is appended)."""
     title = f"Figs. {number}. {title}"
+    # the plot's title shows mean_abs_diff_all: give it the paper's average (every point)
+    shown = [dict(c, mean_abs_diff_all=c["mean_abs_diff_paper"]) for c in curves]
     result = {"inertia": np.asarray(PAPER_INERTIA), "spin_rpm": PAPER_SPIN_RPM, "t_end": 200.0,
-              "curves": curves, "paper_mean_abs_diff": dict(PAPER_MEAN_ABS_DIFF)}
+              "curves": shown, "paper_mean_abs_diff": dict(PAPER_MEAN_ABS_DIFF)}
     fig = plot_polar_sweep(result)
     fig.suptitle(f"001 Figs. {number}: " + r"$\Delta E_{max}(\infty)$, numerical "
                  "(200 s tail estimate) vs Fresnel asymptote eq. (48); " + CRAFT_TXT, fontsize=10)
     path = save_figure(fig, out_dir, f"001_fig{number}.png")
     nums = []
     for c, sub in zip(curves, (f"{number}a", f"{number}b"), strict=True):
-        nums.append(Number(f"{sub}/mean_abs_diff", f"Fig. {sub}: average |numerical - eq. 48| "
-                           f"({c['label']})", c["mean_abs_diff_all"], "N m",
-                           MEAN_ABS_DIFF_001[c["label"]], errata=f"E-001-F{number}",
-                           note=f"{len(c['x'])} uniform points, all recovered ones"
-                                f"{' (quick grid)' if quick else ''}; fast-only "
-                                f"{c['mean_abs_diff_fast']:.2f} N m; classes fast/slow/none "
-                                f"{c['n_fast']}/{c['n_slow']}/{c['n_no_recovery']}"))
+        printed = MEAN_ABS_DIFF_001[c["label"]]
+        mean = c["mean_abs_diff_paper"]
+        const = (f"; {c['n_constant']} point without recovery at T2 = 0 counted with its "
+                 "constant dE_max" if c["n_constant"] else "")
+        nums.append(Number(
+            f"{sub}/mean_abs_diff", f"Fig. {sub}: average |numerical - eq. 48| ({c['label']})",
+            mean, "N m", printed, errata=f"E-001-F{number}", kind="chosen",
+            note=f"{points}, every point{const}; cut to the printed digit: "
+                 f"{_truncated(mean, printed):.{_dec(printed)}f}; recovered points only "
+                 f"{c['mean_abs_diff_all']:.2f}, fast only {c['mean_abs_diff_fast']:.2f} N m; "
+                 f"classes fast/slow/none {c['n_fast']}/{c['n_slow']}/{c['n_no_recovery']}"))
     caption = (f"dE_max(inf): 200 s tail estimate at {points} (points coloured by motion "
-               f"class) against the Fresnel asymptote eq. (48) (dashed){note}.")
+               f"class) against the Fresnel asymptote eq. (48) (dashed){note}. The average "
+               "|numerical - eq. 48| is over every sampled point, as 001 sec. 5.5 (ERRATA "
+               f"E-001-F{number}: the sampling is not printed; this one gives the printed "
+               "averages).")
     return Item(f"001-fig{number}", title, [path], nums, caption)
 
 
 @builder
 def build_fig9(out_dir, *, quick=False, progress=False) -> Item:
-    """001 Figs. 9a,b: dE_max(inf), numerical vs eq. 48, for T1 = 20 and 30 N m over T2."""
-    t2 = np.linspace(-50.0, 0.0, 11 if quick else 51)
+    """001 Figs. 9a,b: dE_max(inf), numerical vs eq. 48, for T1 = 20 and 30 N m over T2,
+    every 5 N m of T2 in [-50, 0] (:data:`FIG9_STEP_NM`)."""
+    t2 = np.arange(-50.0, 0.0 + 1e-9, FIG9_STEP_NM)
     curves = [_sweep_curve([(t1, v) for v in t2], t2, label=f"T1={t1:g}", kind="T2",
                            fixed=t1) for t1 in (20.0, 30.0)]
-    return _sweep_item(out_dir, curves, number=9, quick=quick, points=f"{len(t2)} values of T2",
+    return _sweep_item(out_dir, curves, number=9,
+                       points=f"{len(t2)} values of T2 (every {FIG9_STEP_NM:g} N m)",
                        title="Numerical and analytical dE_max(inf) for T2 in [-50, 0] N m "
                              "(a: T1 = 20, b: T1 = 30 N m)")
 
@@ -809,17 +876,170 @@ def build_fig9(out_dir, *, quick=False, progress=False) -> Item:
 @builder
 def build_fig10(out_dir, *, quick=False, progress=False) -> Item:
     """001 Figs. 10a,b: dE_max(inf), numerical vs eq. 48, for |T| = 30 and 16 N m over
-    alpha in [-70, 0] deg."""
-    al = np.linspace(-70.0, 0.0, 11 if quick else 71)
+    alpha in [-70, 0] deg, every 5 deg (:data:`FIG10_STEP_DEG`)."""
+    al = np.arange(-70.0, 0.0 + 1e-9, FIG10_STEP_DEG)
     curves = []
     for mag in (30.0, 16.0):
         T = [tuple(float(v) for v in polar_torque(mag, math.radians(a))[:2]) for a in al]
         curves.append(_sweep_curve(T, al, label=f"|T|={mag:g}", kind="polar", fixed=mag))
-    return _sweep_item(out_dir, curves, number=10, quick=quick,
-                       points=f"{len(al)} angles alpha",
+    return _sweep_item(out_dir, curves, number=10,
+                       points=f"{len(al)} angles alpha (every {FIG10_STEP_DEG:g} deg)",
                        title="Analytical and numerical dE_max(inf) under varying torque angle "
                              "alpha (a: |T| = 30, b: |T| = 16 N m)",
-                       note="; no recovery at alpha = 0 for |T| = 16 N m < T*")
+                       note="; no recovery at alpha = 0 for |T| = 16 N m < T*: the plot "
+                            "draws that point at 0, the average counts it at its constant "
+                            "dE_max = 54.83 N m, which eq. (48) also gives")
+
+
+# -- the fast/slow border at |T| = 16 N m ------------------------------------------------------
+
+#: -alpha [deg] of the border figure: 45 ... 75 deg every degree, |T| = 16 N m (Table 2).
+BORDER_ALPHAS = np.arange(45.0, 75.0 + 1e-9, 1.0)
+#: Horizon [s] of the converged dE_max(inf): at 600 s the tail estimate agrees with 1200 s
+#: runs to 1e-3 N m at every angle of BORDER_ALPHAS (the 70 deg row: 0.0840 both), where
+#: 200 s leaves 0.052 at 70 deg (recovery/events.py). 600 s of the paper craft at 16 N m
+#: takes up to ~10500 steps, hence the larger step buffer.
+BORDER_T_LONG = 600.0
+_LONG_OPTIONS = SolverOptions(adjoint=diffrax.ForwardMode(), max_steps=32768)
+
+
+def border_alpha(lo=63.0, hi=64.0, *, rounds=2, lanes=32) -> tuple[float, float]:
+    """-alpha [deg] of the fast/slow border at |T| = 16 N m under the package's rule
+    (recovery/classify.py: the crossing before the second minimum of w1 is fast), 200 s
+    runs of :func:`runs`: ``rounds`` grid refinements of ``lanes`` angles between ``lo``
+    (fast) and ``hi`` (slow). Returns (border, half width of the last bracket) [deg]."""
+    for _ in range(rounds):
+        grid = np.linspace(lo, hi, lanes)
+        codes = [r["motion"] for r in runs([(_polar16(a), 200.0) for a in grid])]
+        fast = np.array([c == "fast_recovery" for c in codes])
+        if not fast[0] or fast[-1]:
+            raise ValueError(f"no fast/slow border in [{lo}, {hi}] deg: {codes}")
+        i = int(np.argmin(fast))  # first slow angle
+        if np.any(fast[i:]):
+            raise ValueError(f"more than one class change in [{lo}, {hi}] deg: {codes}")
+        lo, hi = float(grid[i - 1]), float(grid[i])
+    return 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+@builder
+def build_border(out_dir, *, quick=False, progress=False) -> Item:
+    """The fast/slow border at |T| = 16 N m, -alpha = 45 ... 75 deg: motion class, t_sep,
+    the second minimum of w1, dE_max(inf) converged (600 s) and as read in 200 s (tail
+    estimate, one instant, a short window), against 001 Table 2 and secs. 4 and 5.5."""
+    plt = agg_pyplot()
+    al = BORDER_ALPHAS
+    rs = runs([(_polar16(a), 200.0) for a in al])
+    code = [r["motion"] for r in rs]
+    t_sep = np.array([r["m"]["t_sep"] for r in rs])
+    t_min2 = np.array([r["m"]["t_second_min_w1"] for r in rs])
+    est200 = np.array([r["m"]["dE_max_final"] for r in rs])
+    inst200 = np.array([r["dE"][-1] for r in rs])
+    win200 = np.array([np.mean(r["dE"][r["t"] >= 200.0 - SHORT_WINDOW_S]) for r in rs])
+    if quick:
+        conv = np.full(al.shape, np.nan)
+    else:
+        ev = evaluate(CRAFT, flat_spin(spin_rpm=PAPER_SPIN_RPM),
+                      np.array([_polar16(a) for a in al]), t_end=BORDER_T_LONG,
+                      options=_LONG_OPTIONS)
+        conv = np.asarray(ev.dE_max_final, float)
+    border, half = border_alpha()
+    e_lo, e_hi = _floats(TEXT_001["erratic_alpha"])
+    slow65 = float(TEXT_001["alpha_slow_zone"])
+
+    fig, axes = plt.subplots(2, 1, figsize=(10, 8.8), sharex=True)
+    ax = axes[0]
+    for name in ("fast_recovery", "slow_recovery"):
+        sel = np.array([c == name for c in code])
+        ax.plot(al[sel], t_sep[sel], "o", color=MOTION_COLORS[name], ms=6,
+                label=f"$t_{{sep}}$, {name.replace('_', ' ')}")
+    ax.plot(al, t_min2, "v", color="k", mfc="none", ms=6,
+            label=r"second minimum of $\omega_1$ (none before recovery when fast)")
+    ax.set_ylabel("time [s]")
+    ax.set_title("event times: slow = the crossing comes after the second minimum of "
+                 r"$\omega_1$ (the package's rule)", fontsize=9.5)
+    for a_ in axes:
+        a_.axvspan(e_lo, e_hi, color="#ffe08a", alpha=0.45, lw=0)
+        a_.axvline(border, color="#d62728", lw=1.4)
+        a_.axvline(slow65, color="0.4", ls="--", lw=1.0)
+        a_.grid(alpha=0.3)
+    ax.plot([], [], color="#d62728", lw=1.4, label=f"border of the rule: {border:.2f} deg")
+    ax.plot([], [], color="0.4", ls="--", lw=1.0,
+            label="Table 2 text: slow 'from about 65 deg'")
+    ax.fill_between([], [], color="#ffe08a", alpha=0.45,
+                    label="sec. 5.5: 50-60 deg 'very erratic ... essentially on the border'")
+    ax.legend(fontsize=7.5, loc="upper left")
+    ax = axes[1]
+    if np.any(np.isfinite(conv)):
+        ax.plot(al, conv, "-", color="k", lw=1.6,
+                label=rf"$\Delta E_{{max}}(\infty)$ converged ({BORDER_T_LONG:g} s run)")
+    ax.plot(al, est200, "s", color="#1f77b4", mfc="none", ms=5,
+            label=r"200 s tail estimate (the package's 200 s default)")
+    ax.plot(al, inst200, "x", color="#d62728", ms=6,
+            label=r"$\Delta E_{max}(t)$ at the one instant t = 200 s")
+    ax.plot(al, win200, "+", color="#2ca02c", ms=8,
+            label=f"mean over the last {SHORT_WINDOW_S:g} s of 200 s")
+    rows = [a for a in TABLE2_001 if al[0] <= a <= al[-1]]
+    ax.plot(rows, [float(TABLE2_001[a][4]) for a in rows], "D", color="#9467bd", ms=6,
+            label="001 Table 2, printed")
+    ax.set_xlabel(r"$-\alpha$ [deg]  (T = 16 (cos $\alpha$, sin $\alpha$, 0) N m)")
+    ax.set_ylabel(r"$\Delta E_{max}$ [N m]")
+    ax.set_title(r"residual $\Delta E_{max}$: converged, and read off a 200 s run",
+                 fontsize=9.5)
+    ax.legend(fontsize=7.5, loc="upper right")
+    fig.suptitle(f"The fast/slow border at |T| = 16 N m; {CRAFT_TXT}", fontsize=10.5)
+    fig.tight_layout()
+    path = save_figure(fig, out_dir, "001_border.png")
+
+    in_band = (al >= e_lo) & (al <= e_hi)
+    why = "'about 65': the rows of Table 2 there are 5 deg apart (60, 65, 70)"
+    nums = [
+        Number("border_table2", "-alpha of the fast/slow border (Table 2 text: slow from "
+               "'about 65 deg')", border, "deg", TEXT_001["alpha_slow_zone"], tolerance=2.5,
+               tolerance_reason=why, kind="chosen", errata="E-001-fastslow",
+               note=f"the package's rule; bracket +-{half:.1e} deg (tests/test_border.py)"),
+        Number("border_5_5", "-alpha of the fast/slow border (sec. 5.5: 50-60 deg "
+               "'essentially on the border')", border, "deg",
+               f"{0.5 * (e_lo + e_hi):g}", tolerance=0.5 * (e_hi - e_lo),
+               tolerance_reason="the half width of the printed interval 50-60 deg",
+               kind="chosen", errata="E-001-fastslow"),
+        Number("band_inst_dev", f"largest |dE_max(200 s) - dE_max(inf)| over {e_lo:g}-"
+               f"{e_hi:g} deg (one-instant reading)",
+               float(np.nanmax(np.abs(inst200 - (conv if np.any(np.isfinite(conv))
+                                                  else est200))[in_band])), "N m"),
+        Number("band_window_dev", f"largest |short-window mean - dE_max(inf)| over "
+               f"{e_lo:g}-{e_hi:g} deg",
+               float(np.nanmax(np.abs(win200 - (conv if np.any(np.isfinite(conv))
+                                                 else est200))[in_band])), "N m"),
+    ]
+    if np.any(np.isfinite(conv)):
+        nums.append(Number("est200_dev", "largest |200 s tail estimate - converged| over "
+                           f"{al[0]:g}-{al[-1]:g} deg", float(np.nanmax(np.abs(est200 - conv))),
+                           "N m", note=f"at {al[int(np.nanargmax(np.abs(est200 - conv)))]:g} "
+                                       "deg: a late crossing leaves a short tail"))
+    caption = (
+        "**The fast/slow rule is the package's, not the papers'.** The papers say: 001 "
+        "secs. 3.4 and 3.5 b) a fast recovery switches to the minor axis 'in the first "
+        "revolution', a slow one does not; the text on Table 2 calls the angles from 'about "
+        "65 deg' on the 'Slow Recovery' zone because the time to w3 = 0 grows fast there; "
+        "sec. 5.5 says the numerical results of Fig. 10b 'between -50 and -60 deg are very "
+        "erratic because this region is essentially on the border between the fast and slow "
+        "recoveries'. The package's rule (recovery/classify.py): a recovery is fast when the "
+        "separatrix crossing comes before the second minimum of w1. At |T| = 16 N m it puts "
+        f"the border at -alpha = {border:.2f} deg (tests/test_border.py: between 63.78 and "
+        "63.79 deg), which fits the Table 2 text (about 65 deg) and Table 2's rows, and not "
+        "sec. 5.5's 50-60 deg. Top: t_sep (coloured by class) and the second minimum of w1 "
+        "(a slow recovery has one before its crossing). Bottom: dE_max(inf) converged "
+        f"({BORDER_T_LONG:g} s runs) is a smooth function of alpha through 50-60 deg and "
+        "across the border, and so are the 200 s tail estimate and the mean over the last "
+        f"{SHORT_WINDOW_S:g} s (within {nums[3].computed:.2f} N m of it over 50-60 deg). "
+        "What scatters is dE_max(t) read at one instant (t = 200 s): it oscillates about "
+        "the asymptote, and where in that oscillation the run ends changes with alpha "
+        f"(up to {nums[2].computed:.2f} N m off over 50-60 deg). That is one way to get "
+        "'very erratic' numbers; the paper does not say how it read its values, and none of "
+        "these readings gives its Table 2 column (ERRATA E-001-fastslow, E-001-T2-dE)."
+        + (" Quick mode: no converged runs (the 200 s estimate stands in)." if quick else ""))
+    return Item("001-border", "The fast/slow border at |T| = 16 N m (Table 2 text, secs. "
+                "3.5 and 5.5)", [path], nums, caption)
 
 
 ITEMS = {
@@ -835,5 +1055,6 @@ ITEMS = {
     "001-fig8": build_fig8,
     "001-fig9": build_fig9,
     "001-fig10": build_fig10,
+    "001-border": build_border,
 }
 
