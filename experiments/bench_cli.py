@@ -7,7 +7,12 @@ folder, "warm" reuses the folder a previous case filled. Cases (targets on 2 cor
 
 * ``flatspin design`` (defaults) cold (<= 30 s) and warm (<= 10 s);
 * ``flatspin optimize --magnitude 16`` cold (<= 15 s);
-* ``flatspin simulate --torque 10 -10`` warm (<= 3 s).
+* ``flatspin simulate --torque 10 -10`` warm (<= 3 s);
+* ``flatspin plan`` on the built-in papers' craft and on each craft file of
+  ``experiments/crafts/``, cold (<= 60 s each); the plan's own stage times (constant,
+  duty, synchronous, figure) are printed beside them.
+
+``--cases design optimize simulate plan`` picks the groups to run (default all).
 
 How the breakdown is measured: the child registers a ``jax.monitoring`` time-span
 listener before running ``flatspin_jax.cli.main`` and records the spans of JAX's own
@@ -104,10 +109,17 @@ def run_case(argv, cache_home, out_dir):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "bench_cli_cpu2.txt"))
+    ap.add_argument("--out", help="table file (default experiments/results/"
+                                  "bench_cli_cpu2.txt, or bench_cli_<cases>_cpu2.txt for a "
+                                  "subset of --cases)")
     ap.add_argument("--quick", action="store_true",
                     help="design without the Pareto front (config pareto: false)")
+    ap.add_argument("--cases", nargs="+", default=["design", "optimize", "simulate", "plan"],
+                    choices=["design", "optimize", "simulate", "plan"])
     args = ap.parse_args(argv)
+    if args.out is None:
+        tag = "" if len(args.cases) == 4 else "_" + "_".join(args.cases)
+        args.out = os.path.join(HERE, "results", f"bench_cli{tag}_cpu2.txt")
     work = tempfile.mkdtemp(prefix="bench_cli_")
     cache = os.path.join(work, "cache")
     design = ["design", "--out", os.path.join(work, "design"), "--json"]
@@ -125,6 +137,13 @@ def main(argv=None) -> int:
         ("simulate --torque 10 -10 warm", ["simulate", "--torque", "10", "-10", "--json"],
          False, 3.0),
     ]
+    crafts = sorted(f for f in os.listdir(os.path.join(HERE, "crafts")) if f.endswith(".json"))
+    cases += [("plan cold", ["plan", "--out", os.path.join(work, "plan0"), "--json"], True,
+               60.0)]
+    cases += [(f"plan {c} cold", ["plan", "--craft", os.path.join(HERE, "crafts", c), "--out",
+                                  os.path.join(work, f"plan{k + 1}"), "--json"], True, 60.0)
+              for k, c in enumerate(crafts)]
+    cases = [c for c in cases if c[0].split()[0] in args.cases]
     rows = []
     home = None
     for label, cmd, cold, target in cases:
@@ -134,6 +153,9 @@ def main(argv=None) -> int:
             home = os.path.join(cache, f"case{len(rows)}")
             run_case(cmd, home, work)
         r = run_case(cmd, home, work)
+        if cmd[0] == "plan":
+            with open(os.path.join(cmd[cmd.index("--out") + 1], "plan.json")) as fh:
+                r["stages"] = json.load(fh)["timing_s"]
         rows.append((label, target, r))
         print(f"{label:32s} {r['wall']:7.1f} s (target {target:g} s), load "
               f"{r['load_before']:.2f}->{r['load_after']:.2f}", flush=True)
@@ -154,6 +176,9 @@ def main(argv=None) -> int:
             f"{r['import']:6.1f} {r['trace']:6.1f} {r['lower']:6.1f} {r['compile']:7.1f} "
             f"{r['cache_load']:6.1f} {rest:6.1f} {r['n_compile']:6d} {r['cache_hits']:5d} "
             f"{r['load_before']:5.2f}")
+        if "stages" in r:
+            lines.append(f"{'':32s} stages: " + ", ".join(
+                f"{k[:-2]} {v:.1f} s" for k, v in r["stages"].items()))
     text = "\n".join(lines) + "\n"
     print(text)
     os.makedirs(os.path.dirname(args.out), exist_ok=True)

@@ -12,6 +12,8 @@ Subcommands
 ``simulate``  one recovery under a constant body-fixed torque: events, class, dE_max(inf)
 ``demo``      the papers' craft at 5 rpm: T1*, then the recoveries of 001 Table 1, figures
 ``zones``     the zone map of 001 Fig. 2 over a (T1, T2) grid, or the zones of listed torques
+``plan``      a craft already in a flat spin: which of its own thrusters to fire, when and
+              for how long (constant, duty-cycled, synchronous firing), least propellant
 
 Bad input exits with status 2 and one line on stderr naming the bad value, before any
 work starts: types and finiteness of every number, output folders and figure paths
@@ -268,6 +270,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-pareto", action="store_true", help="skip the Pareto front")
     p.add_argument("--out", default="flatspin_design", metavar="DIR",
                    help="folder for the figures and design.json (default ./flatspin_design)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of the report")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    p = sub.add_parser("plan", help="recovery plan for the craft's own thrusters: which to "
+                                    "fire, when and for how long, least propellant")
+    p.add_argument("--craft", metavar="FILE",
+                   help="craft file (JSON: name, inertia, omega0, thrusters; see "
+                        "flatspin_jax/physics/thrusters.py); default: the papers' craft "
+                        "with a 12-thruster reaction-control set in the 5 rpm flat spin")
+    p.add_argument("--omega", nargs=3, type=_finite_float, metavar=("W1", "W2", "W3"),
+                   help="measured body rates [rad/s] (default: the craft file's omega0)")
+    p.add_argument("--nu-max", type=_finite_float, default=5.0, metavar="DEG",
+                   help="bound on the final nutation about the minor axis [deg] (default 5)")
+    p.add_argument("--exclude", nargs="+", metavar="ID", default=[],
+                   help="thrusters not to use (ids of the craft file, e.g. Z+a Z+b Z-a Z-b "
+                        "to keep the spin rate: the z couples despin)")
+    p.add_argument("--kind", nargs="+", choices=("constant", "duty", "synchronous"),
+                   default=["constant", "duty", "synchronous"],
+                   help="plan kinds to compute (default all three)")
+    p.add_argument("--out", default="flatspin_plan", metavar="DIR",
+                   help="folder for plan.png and plan.json (default ./flatspin_plan)")
     p.add_argument("--json", action="store_true", help="print JSON instead of the report")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -720,6 +743,43 @@ def cmd_design(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    from .physics.thrusters import load_craft, paper_rcs_craft
+
+    try:
+        craft_file = load_craft(args.craft) if args.craft else paper_rcs_craft()
+    except (OSError, ValueError, TypeError) as err:
+        raise CLIError(f"plan: {err}") from None
+    if not 0.0 < args.nu_max < 90.0:
+        raise CLIError(f"--nu-max must be in (0, 90) deg, got {args.nu_max:g}")
+    if args.exclude:
+        import dataclasses
+
+        ids = craft_file.thrusters.ids
+        unknown = [t for t in args.exclude if t not in ids]
+        if unknown:
+            raise CLIError(f"--exclude: no thruster {' '.join(unknown)} on this craft (ids: "
+                           f"{' '.join(ids)})")
+        keep = [i for i, t in enumerate(ids) if t not in args.exclude]
+        if not keep:
+            raise CLIError("--exclude: no thruster left")
+        craft_file = dataclasses.replace(craft_file,
+                                         thrusters=craft_file.thrusters.subset(keep))
+    omega0 = args.omega
+    if omega0 is not None and not any(omega0):
+        raise CLIError("--omega: a body at rest has no flat spin to recover")
+    check_out_dir("--out", args.out)
+    from .app.plan_job import plan_lines, run_plan
+
+    try:
+        report = run_plan(craft_file, args.out, omega0=omega0, nu_max_deg=args.nu_max,
+                          kinds=tuple(args.kind), progress=not (args.quiet or args.json))
+    except ValueError as err:
+        raise CLIError(f"plan: {err}") from None
+    _emit(args, report, plan_lines(report))
+    return 0
+
+
 # -- reproduce ---------------------------------------------------------------------------
 
 
@@ -938,12 +998,12 @@ def main(argv=None) -> int:
             print(__version__)
             return 0
         if args.command is None:
-            raise CLIError("choose a subcommand: design, reproduce, critical, simulate, "
-                           "zones, optimize, sensitivity or demo (see flatspin -h)")
+            raise CLIError("choose a subcommand: design, plan, reproduce, critical, "
+                           "simulate, zones, optimize, sensitivity or demo (see flatspin -h)")
         _setup_jax(use_cache=not args.no_cache)
         return {"critical": cmd_critical, "simulate": cmd_simulate, "demo": cmd_demo,
                 "optimize": cmd_optimize, "sensitivity": cmd_sensitivity,
-                "zones": cmd_zones, "design": cmd_design,
+                "zones": cmd_zones, "design": cmd_design, "plan": cmd_plan,
                 "reproduce": cmd_reproduce}[
             args.command](args)
     except CLIError as err:

@@ -842,3 +842,86 @@ def plot_robust(result, *, path=None):
 
 
 __all__ += ["plot_pareto", "plot_robust"]
+
+
+_PLAN_COLORS = {"constant": "#1f77b4", "duty": "#ff7f0e", "synchronous": "#2ca02c"}
+
+
+def plot_plan(plans, curves, recommended, ids, candidates, front, nu_max_deg, *, path=None):
+    """A recovery plan for the craft's own thrusters (``flatspin plan``): the recommended
+    plan's firing timeline (one row per thruster) and its body rates [rad/s]; dE_sep and
+    dE_max [N m] and the coast nutation about x [deg] of every plan against time [s] (each
+    plan's firings end at its dot, the motion is free after it); and the propellant-time
+    plane of every candidate evaluated with the Pareto front. ``curves`` = one dict per plan
+    (t, w, dE_sep, dE_max, nu, t_stop, kind)."""
+    plt = agg_pyplot()
+    fig = plt.figure(figsize=(13, 10))
+    gs = fig.add_gridspec(4, 2, width_ratios=[2.2, 1], height_ratios=[1.3, 2, 2, 2])
+    p, c = plans[recommended], curves[recommended]
+    ax = fig.add_subplot(gs[0, 0])
+    rows = {tid: r for r, tid in enumerate(ids)}
+    used = sorted({f["thruster"] for f in p.firings}, key=lambda t: rows[t])
+    for r, tid in enumerate(used):
+        spans = [(f["t_on"], f["t_off"] - f["t_on"]) for f in p.firings if f["thruster"] == tid]
+        ax.broken_barh(spans, (r - 0.4, 0.8), color=_PLAN_COLORS[p.kind])
+    ax.set_yticks(range(len(used)), used)
+    ax.set_xlim(0, c["t"][-1])
+    ax.set_title(f"recommended: {p.kind} firing, {p.propellant_kg:.3f} kg, firings end at "
+                 f"{p.t_end:.1f} s", fontsize=10)
+    ax.grid(alpha=0.3, axis="x")
+    ax1 = fig.add_subplot(gs[1, 0], sharex=ax)
+    for j, (col, name) in enumerate(zip(("#1f77b4", "#ff7f0e", "#2ca02c"),
+                                        ("$\\omega_1$ (x)", "$\\omega_2$", "$\\omega_3$ (z)"),
+                                        strict=True)):
+        ax1.plot(c["t"], c["w"][:, j], color=col, lw=0.8, label=name)
+    ax1.set_ylabel("body rates [rad/s]\n(recommended plan)")
+    ax1.legend(loc="upper right", fontsize=7)
+    # Every plan's energies and nutation over its own firing time and a coast after it.
+    ax2 = fig.add_subplot(gs[2, 0])
+    ax3 = fig.add_subplot(gs[3, 0], sharex=ax2)
+    ax2.set_xlim(0, max(cv["t"][-1] for cv in curves))
+    for q, cv in zip(plans, curves, strict=True):
+        col = _PLAN_COLORS[q.kind]
+        ax2.plot(cv["t"], cv["dE_sep"], color=col, lw=0.8, label=f"{q.kind}: $\\Delta E_{{sep}}$")
+        ax2.plot(cv["t"], cv["dE_max"], color=col, lw=0.8, ls="--",
+                 label=f"{q.kind}: $\\Delta E_{{max}}$")
+        ax3.plot(cv["t"], np.where(np.isfinite(cv["nu"]), cv["nu"], 90.0), color=col, lw=0.9,
+                 label=q.kind)
+        ax3.plot([q.t_end], [q.nu_final_deg], "o", color=col, ms=5)
+    ax2.axhline(0.0, color="0.5", lw=0.6)
+    ax2.set_ylabel("energy distance [N m]\n($\\Delta E_{sep} < 0$: recovered)")
+    ax2.legend(loc="upper right", fontsize=7, ncol=2)
+    ax3.axhline(nu_max_deg, color="#d62728", ls=":", lw=1.0,
+                label=f"$\\nu_{{max}}$ = {nu_max_deg:g} deg")
+    ax3.set_yscale("log")
+    ax3.set_ylabel("coast nutation about x [deg]\n(90: not recovered)")
+    ax3.set_xlabel("time $t$ [s]")
+    ax3.legend(loc="upper right", fontsize=7)
+    for a in (ax1, ax2, ax3):
+        a.grid(alpha=0.3)
+    axp = fig.add_subplot(gs[:, 1])
+    for kind, col in _PLAN_COLORS.items():
+        pts = np.array([(x[2], x[1]) for x in candidates if x[0].split()[0] == kind
+                        and np.isfinite(x[1]) and np.isfinite(x[2])]).reshape(-1, 2)
+        if len(pts):
+            axp.scatter(pts[:, 0], pts[:, 1], s=12, color=col, alpha=0.5,
+                        label=f"{kind} candidates")
+    fr = np.array([(candidates[i][2], candidates[i][1]) for i in front]).reshape(-1, 2)
+    if len(fr):
+        o = np.argsort(fr[:, 0])
+        axp.step(fr[o, 0], fr[o, 1], where="post", color="k", lw=1.0, label="Pareto front")
+    for q in plans:
+        axp.plot([q.t_end], [q.propellant_kg], "*", ms=13, color=_PLAN_COLORS[q.kind],
+                 mec="k", label=f"{q.kind} plan")
+    axp.set_xlabel("time to $\\nu \\leq \\nu_{max}$ [s]")
+    axp.set_ylabel("propellant [kg]")
+    axp.set_yscale("log")
+    axp.grid(alpha=0.3)
+    axp.legend(fontsize=7)
+    axp.set_title("propellant against time", fontsize=10)
+    fig.suptitle("Flat-spin recovery plan: which thrusters to fire, when, for how long")
+    fig.tight_layout()
+    return _finish(fig, path)
+
+
+__all__ += ["plot_plan"]
