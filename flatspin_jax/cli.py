@@ -283,9 +283,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="measured body rates [rad/s] (default: the craft file's omega0)")
     p.add_argument("--nu-max", type=_finite_float, default=5.0, metavar="DEG",
                    help="bound on the final nutation about the minor axis [deg] (default 5)")
+    p.add_argument("--h-min", type=_finite_float, default=1.0, metavar="F",
+                   help="every plan keeps |H| >= F |H(0)| at its end (default 1: recover the "
+                        "spin, do not despin; 0 allows despinning plans)")
     p.add_argument("--exclude", nargs="+", metavar="ID", default=[],
-                   help="thrusters not to use (ids of the craft file, e.g. Z+a Z+b Z-a Z-b "
-                        "to keep the spin rate: the z couples despin)")
+                   help="thrusters not to use (ids of the craft file, e.g. a failed one)")
     p.add_argument("--kind", nargs="+", choices=("constant", "duty", "synchronous"),
                    default=["constant", "duty", "synchronous"],
                    help="plan kinds to compute (default all three)")
@@ -752,6 +754,8 @@ def cmd_plan(args) -> int:
         raise CLIError(f"plan: {err}") from None
     if not 0.0 < args.nu_max < 90.0:
         raise CLIError(f"--nu-max must be in (0, 90) deg, got {args.nu_max:g}")
+    if not 0.0 <= args.h_min < 10.0:
+        raise CLIError(f"--h-min must be a fraction in [0, 10), got {args.h_min:g}")
     if args.exclude:
         import dataclasses
 
@@ -773,7 +777,8 @@ def cmd_plan(args) -> int:
 
     try:
         report = run_plan(craft_file, args.out, omega0=omega0, nu_max_deg=args.nu_max,
-                          kinds=tuple(args.kind), progress=not (args.quiet or args.json))
+                          kinds=tuple(args.kind), h_min=args.h_min,
+                          progress=not (args.quiet or args.json))
     except ValueError as err:
         raise CLIError(f"plan: {err}") from None
     _emit(args, report, plan_lines(report))

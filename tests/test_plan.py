@@ -106,8 +106,12 @@ def test_plan_replays_from_its_json(plan_report, kind):
     (the reference's max over 40001 samples is low by at most ~(dt lambda)^2/2 of the
     angle, < 1e-5 deg here); the propellant exactly up to rounding."""
     p = next(q for q in plan_report["plans"] if q["kind"] == kind)
-    t_sep, nu, prop, _ = replay(plan_report, p)
+    t_sep, nu, prop, y_end = replay(plan_report, p)
     assert math.isfinite(t_sep)
+    # No despinning: the replayed end state keeps the flat spin's angular momentum.
+    I = np.asarray(plan_report["craft"]["inertia"])
+    H0 = np.linalg.norm(I * np.asarray(plan_report["omega0"]))
+    assert np.linalg.norm(I * y_end) >= H0 * (1 - 1e-6)
     assert abs(t_sep - p["t_sep"]) < 1e-6
     assert abs(nu - p["nu_final_deg"]) < 1e-4
     assert nu <= plan_report["nu_max_deg"] + 1e-4

@@ -9,10 +9,11 @@ JSON (``plan.json`` and ``flatspin plan --json``)::
                   thrust_n, isp_s, min_on_s}]}
     omega0       measured body rates [rad/s]
     nu_max_deg   bound on the final coast nutation [deg]
+    h_min, H0    every plan keeps |H| >= h_min H0 [N m s] (no despinning)
     plans        [{kind (constant | duty | synchronous), firings [{thruster, t_on, t_off}]
                   [s], propellant_kg, t_sep [s], nu_final_deg, t_end [s] (end of the last
                   pulse), meets_nu_max, torque [N m] (averaged; null for synchronous),
-                  details}]
+                  spin_rate_x_rpm, H_end [N m s], details}]
     recommended  index into plans (least propellant meeting nu_max), or null
     notes        why a kind has no plan
     pareto       [{kind, label, propellant_kg, t_end}] the propellant-time front
@@ -32,23 +33,25 @@ __all__ = ["run_plan", "plan_lines"]
 
 
 def run_plan(craft_file, out_dir: str | None, *, omega0=None, nu_max_deg: float = 5.0,
-             kinds=("constant", "duty", "synchronous"), duty_steps: int = 60,
-             progress: bool = True, figure: bool = True) -> dict:
+             kinds=("constant", "duty", "synchronous"), h_min: float = 1.0,
+             duty_steps: int = 60, progress: bool = True, figure: bool = True) -> dict:
     """Plan the recovery of ``craft_file`` (module docstring); figures and ``plan.json``
-    go to ``out_dir`` (None: nothing written); ``kinds`` and ``duty_steps`` as in
+    go to ``out_dir`` (None: nothing written); ``kinds``, ``h_min`` and ``duty_steps`` as in
     :func:`~flatspin_jax.design.plan.plan_recovery`. Returns the JSON-ready dict."""
     from ..design.plan import plan_recovery
     from ..physics.thrusters import craft_to_dict
 
     t0 = time.perf_counter()
     res = plan_recovery(craft_file, omega0=omega0, nu_max_deg=nu_max_deg, kinds=kinds,
-                        duty_steps=duty_steps, progress=progress)
+                        h_min=h_min, duty_steps=duty_steps, progress=progress)
     w0 = list(map(float, craft_file.omega0 if omega0 is None else omega0))
     d = craft_to_dict(craft_file)
     report = {
         "craft": {k: d[k] for k in ("name", "inertia", "thrusters")},
         "omega0": w0,
         "nu_max_deg": float(nu_max_deg),
+        "h_min": float(h_min),
+        "H0": float(np.linalg.norm(np.asarray(craft_file.inertia, float) * np.asarray(w0))),
         "plans": [p.to_json() for p in res.plans],
         "recommended": res.recommended,
         "pareto": [{"kind": res.candidates[i][0].split()[0], "label": res.candidates[i][0],
@@ -112,8 +115,10 @@ def plan_lines(r: dict) -> list[str]:
     L = ["Flat-spin recovery plan for the craft's own thrusters",
          "  craft       {}: A, B, C = {:g}, {:g}, {:g} kg m^2, {} thrusters".format(
              c["name"], *c["inertia"], len(c["thrusters"])),
-         "  measured    w = ({:+.4f}, {:+.4f}, {:+.4f}) rad/s; final nutation bound {:g} "
-         "deg".format(*r["omega0"], r["nu_max_deg"]), ""]
+         "  measured    w = ({:+.4f}, {:+.4f}, {:+.4f}) rad/s, |H| = {:.4g} N m s; final "
+         "nutation <= {:g} deg, |H| kept >= {:g} of it".format(*r["omega0"], r["H0"],
+                                                             r["nu_max_deg"], r["h_min"]),
+         ""]
     if not r["plans"]:
         L.append("  no plan of any kind reaches the nutation bound: raise --nu-max")
     L.append("  {:<12s} {:>10s} {:>8s} {:>8s} {:>9s} {:>8s} {:>6s}  {}".format(

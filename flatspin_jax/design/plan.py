@@ -38,6 +38,13 @@ Three kinds:
   parameters (rate thresholds, switch-over margin, phase lead) are searched on a grid, all
   laws in one vmapped batch.
 
+Every plan must also keep the angular momentum: |H| at the end >= ``h_min`` |H(0)| (default
+1). A recovery moves the flat spin's momentum onto the minor axis; a thruster that opposes
+the spin (a z couple against w3) lowers dE_sep too, by despinning the craft, which the
+energy rates alone would happily exploit (measured on the papers' craft: a duty-cycled z
+couple "recovers" in 13 s for 0.15 kg and leaves 1.1 rpm about x, against 7 rpm for the
+best equatorial firing). ``h_min = 0`` allows such plans.
+
 The comparison: propellant, time to the separatrix crossing, time to nu <= nu_max (the end
 of the last pulse), final nutation, for each kind; and the propellant-time Pareto front of
 every candidate evaluated (constant subsets, duty end points, synchronous laws).
@@ -188,7 +195,7 @@ def _plan_from(kind, craft, thrusters, sched, res, nu_max, torque, details):
 
 
 def constant_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_max: float,
-                  t_max: float = 300.0):
+                  t_max: float = 300.0, h_min: float = 1.0):
     """The least-propellant constant firing (module docstring) and the screening table.
 
     Returns (plan or None, table) with table = dict of numpy arrays over the distinct
@@ -202,7 +209,8 @@ def constant_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_max: 
     t_sep = np.asarray(cls.t_sep, float)
     if fast.any():
         bm = evaluate_burns(craft, omega0, T[fast], nu_max=nu_max, t_end=t_max)
-        t_off[fast] = np.where(np.asarray(bm.found), np.asarray(bm.t_off), np.nan)
+        keeps = _keeps_momentum(craft, omega0, np.asarray(bm.omega_off), h_min)
+        t_off[fast] = np.where(np.asarray(bm.found) & keeps, np.asarray(bm.t_off), np.nan)
     prop = t_off * flow
     table = dict(torque=T, flow=flow, subsets=subs, motion=np.asarray(cls.motion),
                  t_off=t_off, propellant=prop, t_sep=t_sep)
@@ -217,6 +225,17 @@ def constant_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_max: 
     return plan, table
 
 
+def _momentum(craft, w):
+    return np.linalg.norm(np.asarray(craft.inertia, float) * np.asarray(w, float), axis=-1)
+
+
+def _keeps_momentum(craft, omega0, w_end, h_min):
+    """|H(w_end)| >= h_min |H(omega0)| (NaN states: False); a relative 1e-9 slack for
+    plans that exactly keep it."""
+    with np.errstate(invalid="ignore"):
+        return _momentum(craft, w_end) >= h_min * _momentum(craft, omega0) * (1 - 1e-9)
+
+
 # -- duty-cycled firing ------------------------------------------------------------------
 
 
@@ -224,9 +243,10 @@ def constant_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_max: 
 def duty_loss(u, lane, data):
     """Propellant of the averaged duty-cycled firing, t_off(T(u)) sum u_i mdot_i, over
     ``data["p_ref"]`` [kg]; +inf where the averaged recovery is not fast or the cut-off is
-    not reached (the guarded Adam then backs off). ``lane`` = {"tau" (p, 3) [N m], "mdot"
-    (p,) [kg/s], "lo"/"hi" (p,) the duty box}; ``data`` = {"inertia", "omega0", "nu_max",
-    "t_end", "p_ref"}. Module level: a second search reuses the compiled Adam step."""
+    not reached, or |H| at the cut-off is below ``data["H_min"]`` (the guarded Adam then
+    backs off). ``lane`` = {"tau" (p, 3) [N m], "mdot" (p,) [kg/s], "lo"/"hi" (p,) the
+    duty box}; ``data`` = {"inertia", "omega0", "nu_max", "t_end", "p_ref", "H_min"}.
+    Module level: a second search reuses the compiled Adam step."""
     i = data["inertia"]
     craft = Spacecraft(i[0], i[1], i[2])
     T = u @ lane["tau"]
@@ -234,14 +254,15 @@ def duty_loss(u, lane, data):
     s2 = jnp.sin(data["nu_max"]) ** 2
     off = find_event(traj, lambda y: sin2_coast_nutation(craft, y) - s2, "down")
     m = metrics_from_trajectory(craft, traj, nan_gradients=False)
-    good = off.found & is_fast(m) & traj.ok
+    H_off = jnp.linalg.norm(i * traj.evaluate(jnp.where(off.found, off.t, 0.0)))
+    good = off.found & is_fast(m) & traj.ok & (H_off >= data["H_min"])
     J = off.t * jnp.dot(u, lane["mdot"]) / data["p_ref"]
     return jnp.where(good, J, jnp.inf)
 
 
 def duty_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, table: dict, *,
-              nu_max: float, t_max: float = 300.0, n_starts: int = 3, max_steps: int = 60,
-              pwm_period_s: float = 1.0, progress: bool = False):
+              nu_max: float, t_max: float = 300.0, h_min: float = 1.0, n_starts: int = 3,
+              max_steps: int = 60, pwm_period_s: float = 1.0, progress: bool = False):
     """The least-propellant duty-cycled firing (module docstring), started from the
     ``n_starts`` cheapest constant subsets of ``table`` (:func:`constant_plan`).
     Returns (plan or None, candidates [(label, propellant, t_end)])."""
@@ -281,7 +302,8 @@ def duty_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, table: dict, *,
              "lo": jnp.zeros((len(order), p), f), "hi": jnp.asarray(box, f)}
     data = {"inertia": jnp.asarray(craft.inertia, f), "omega0": jnp.asarray(omega0, f),
             "nu_max": jnp.asarray(nu_max, f), "t_end": jnp.asarray(t_max, f),
-            "p_ref": jnp.asarray(prop[order[0]], f)}
+            "p_ref": jnp.asarray(prop[order[0]], f),
+            "H_min": jnp.asarray(h_min * _momentum(craft, omega0) * (1 - 1e-9), f)}
     run = projected_adam(duty_loss, x0, clip_to_box, lanes, data,
                          options=AdamOptions(learning_rate=0.2, decay=0.95,
                                              max_steps=max_steps,
@@ -298,7 +320,7 @@ def duty_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, table: dict, *,
             break
         u = {i: float(run.x[r, c]) for c in range(p) if run.x[r, c] > 1e-3
              for i in members[c]}
-        found = _pulsed(craft, omega0, thrusters, u, nu_max, t_max, pwm_period_s)
+        found = _pulsed(craft, omega0, thrusters, u, nu_max, t_max, pwm_period_s, h_min)
         if found is not None:
             sched, res, details = found
             details["adam_steps"] = int(run.steps)
@@ -311,7 +333,7 @@ def duty_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, table: dict, *,
     return plan, cands
 
 
-def _pulsed(craft, omega0, thrusters, u, nu_max, t_max, pwm_period_s):
+def _pulsed(craft, omega0, thrusters, u, nu_max, t_max, pwm_period_s, h_min):
     """The pulse train of duty cycles ``u`` {index: duty} whose coast nutation first
     meets nu_max: (schedule, result, details) or None. Cut-offs at whole PWM periods from
     3 periods before the averaged cut-off to 12 after it, simulated as one batch."""
@@ -339,7 +361,8 @@ def _pulsed(craft, omega0, thrusters, u, nu_max, t_max, pwm_period_s):
     out = jax.vmap(lambda sc: simulate_schedule(craft, omega0, thrusters, sc,
                                                 max_steps_per_segment=256))(stacked)
     nu_c, ts_c = np.asarray(out.nu_end), np.asarray(out.t_sep)
-    meets = np.isfinite(nu_c) & (nu_c <= nu_max * (1 + 1e-6)) & np.isfinite(ts_c)
+    meets = (np.isfinite(nu_c) & (nu_c <= nu_max * (1 + 1e-6)) & np.isfinite(ts_c)
+             & _keeps_momentum(craft, omega0, np.asarray(out.omega_end), h_min))
     if not meets.any():
         return None
     k = int(np.argmax(meets))
@@ -372,7 +395,7 @@ def synchronous_laws(craft: Spacecraft, thrusters: ThrusterSet, nu_max: float) -
 
 
 def synchronous_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_max: float,
-                     t_max: float = 600.0, control_period: float = 0.1):
+                     t_max: float = 600.0, control_period: float = 0.1, h_min: float = 1.0):
     """The least-propellant synchronous plan over the law grid of
     :func:`synchronous_laws` (module docstring). Returns (plan or None, candidates)."""
     laws = synchronous_laws(craft, thrusters, nu_max)
@@ -385,7 +408,8 @@ def synchronous_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_ma
     nu = np.asarray(res.nu_end)
     prop = np.asarray(res.propellant_kg)
     t_end = np.asarray(res.t_end)
-    meets = np.isfinite(nu) & (nu <= nu_max * (1 + 1e-6)) & np.isfinite(np.asarray(res.t_sep))
+    meets = (np.isfinite(nu) & (nu <= nu_max * (1 + 1e-6)) & np.isfinite(np.asarray(res.t_sep))
+             & _keeps_momentum(craft, omega0, np.asarray(res.omega_end), h_min))
     names = ["recover_rate", "damp_rate", "switch_margin", "lead_s"]
     cands = [(f"synchronous law {k}", float(prop[k]), float(t_end[k]))
              for k in range(len(prop)) if meets[k]]
@@ -423,12 +447,13 @@ def pareto_indices(prop, times) -> list[int]:
 
 def plan_recovery(craft_file: CraftFile, *, omega0=None, nu_max_deg: float = 5.0,
                   t_max: float = 300.0, sync_t_max: float = 600.0,
-                  kinds=("constant", "duty", "synchronous"), duty_steps: int = 60,
-                  progress: bool = False) -> PlanResult:
+                  kinds=("constant", "duty", "synchronous"), h_min: float = 1.0,
+                  duty_steps: int = 60, progress: bool = False) -> PlanResult:
     """Plans of every kind for ``craft_file`` (its thrusters, inertia and measured rates,
     or ``omega0`` [rad/s] instead) with final coast nutation <= ``nu_max_deg`` [deg];
     ``t_max`` [s] the horizon of the constant and duty firings, ``sync_t_max`` [s] of the
-    synchronous law, ``duty_steps`` the most Adam steps of the duty search. The
+    synchronous law, ``h_min`` the fraction of |H(0)| every plan must keep (module
+    docstring), ``duty_steps`` the most Adam steps of the duty search. The
     recommended plan is the one with the least propellant among
     those meeting nu_max (module docstring)."""
     if not isinstance(craft_file, CraftFile):
@@ -438,6 +463,8 @@ def plan_recovery(craft_file: CraftFile, *, omega0=None, nu_max_deg: float = 5.0
     for name, v in (("t_max", t_max), ("sync_t_max", sync_t_max)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number [s], got {v!r}")
+    if not (isinstance(h_min, (int, float)) and 0.0 <= h_min < 10.0):
+        raise ValueError(f"h_min must be a fraction of |H(0)| in [0, 10), got {h_min!r}")
     unknown = set(kinds) - {"constant", "duty", "synchronous"}
     if unknown:
         raise ValueError(f"unknown plan kinds {sorted(unknown)}")
@@ -460,7 +487,7 @@ def plan_recovery(craft_file: CraftFile, *, omega0=None, nu_max_deg: float = 5.0
     table = None
     if "constant" in kinds or "duty" in kinds:
         log("constant firing: every thruster subset screened with the batch engine ...")
-        plan, table = constant_plan(craft, w0, thr, nu_max=nu_max, t_max=t_max)
+        plan, table = constant_plan(craft, w0, thr, nu_max=nu_max, t_max=t_max, h_min=h_min)
         cands += [(f"constant {'+'.join(thr.ids[i] for i in table['subsets'][j])}",
                    float(table["propellant"][j]), float(table["t_off"][j]))
                   for j in range(len(table["propellant"]))
@@ -472,7 +499,8 @@ def plan_recovery(craft_file: CraftFile, *, omega0=None, nu_max_deg: float = 5.0
             big = float(np.max(np.linalg.norm(table["torque"], axis=1)))
             notes.append(f"constant: {n_fast} of {len(table['motion'])} distinct subset "
                          f"torques (largest |T| = {big:.3g} N m) recover fast, none of them "
-                         f"reaches nu <= {nu_max_deg:g} deg within t_max = {t_max:g} s"
+                         f"reaches nu <= {nu_max_deg:g} deg within t_max = {t_max:g} s "
+                         f"keeping |H| >= {h_min:g} |H(0)|"
                          if n_fast else
                          f"constant: no subset of the {thr.n} thrusters recovers fast when "
                          f"fired together (largest |T| = {big:.3g} N m)")
@@ -481,7 +509,7 @@ def plan_recovery(craft_file: CraftFile, *, omega0=None, nu_max_deg: float = 5.0
         t1 = time.perf_counter()
         log("duty-cycled firing: projected Adam on the duty cycles ...")
         plan, c = duty_plan(craft, w0, thr, table, nu_max=nu_max, t_max=t_max,
-                            max_steps=duty_steps, progress=progress)
+                            h_min=h_min, max_steps=duty_steps, progress=progress)
         cands += [x for x in c if np.isfinite(x[2])]
         if plan is not None:
             plans.append(plan)
@@ -493,13 +521,15 @@ def plan_recovery(craft_file: CraftFile, *, omega0=None, nu_max_deg: float = 5.0
     if "synchronous" in kinds:
         t1 = time.perf_counter()
         log("synchronous firing: grid of on/off laws in one batch ...")
-        plan, c = synchronous_plan(craft, w0, thr, nu_max=nu_max, t_max=sync_t_max)
+        plan, c = synchronous_plan(craft, w0, thr, nu_max=nu_max, t_max=sync_t_max,
+                                   h_min=h_min)
         cands += c
         if plan is not None:
             plans.append(plan)
         else:
             notes.append(f"synchronous: no law of the grid reaches nu <= {nu_max_deg:g} deg "
-                         f"within sync_t_max = {sync_t_max:g} s")
+                         f"within sync_t_max = {sync_t_max:g} s keeping |H| >= {h_min:g} "
+                         "|H(0)|")
         timing["synchronous_s"] = time.perf_counter() - t1
     ok = [k for k, p in enumerate(plans) if p.meets_nu_max]
     rec = min(ok, key=lambda k: plans[k].propellant_kg) if ok else None
