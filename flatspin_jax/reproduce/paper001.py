@@ -49,6 +49,7 @@ from ..physics.states import flat_spin
 from ..physics.torque import constant_torque, polar_torque
 from ..physics.units import PAPER_INERTIA, PAPER_SPIN_RPM, rad_s_to_rpm, rpm_to_rad_s
 from ..recovery.classify import MOTION_NAMES
+from ..recovery.converge import evaluate_converged
 from ..recovery.evaluate import evaluate
 from ..recovery.simulate import SolverOptions, simulate
 from .common import Item, Number, builder, next_event, save_figure
@@ -273,6 +274,11 @@ TABLE2_ERRATA = {
 #: the printed column either).
 SHORT_WINDOW_S = 10.0
 QUICK_TABLE2_ROWS = (31.08, 50.5, 55.0, 70.0)
+#: Horizon caps [s] of the converged dE_max(inf) (recovery/converge.py) of Table 2 and Figs.
+#: 10: the full run lets every row converge (row 70 needs 1600 s); quick mode stops at
+#: 400 s (row 70 then 0.0839 N m against 0.0840 converged, flagged not converged).
+FULL_T_CAP = 3200.0
+QUICK_T_CAP = 400.0
 
 
 #: |T| [N m] of every row of 001 Table 2 (its title).
@@ -312,14 +318,19 @@ def build_table2(out_dir, *, quick=False, progress=False) -> Item:
     fine = np.linspace(49.0, 52.5, 5 if quick else 15)
     res = runs([(_table2_torque(a), 200.0) for a in alphas]
                + [(_table2_torque(a), 200.0) for a in fine])
+    # dE_max(inf): the converged tail estimate (horizon doubled from 200 s until its error
+    # bound is within 1e-3 relative or 1e-4 N m, recovery/converge.py)
+    conv = evaluate_converged(CRAFT, flat_spin(spin_rpm=PAPER_SPIN_RPM),
+                              np.array([_table2_torque(a) for a in alphas]),
+                              t_cap=QUICK_T_CAP if quick else FULL_T_CAP)
     nums, rows, colours = [], [], []
-    for a, r in zip(alphas, res[:len(alphas)], strict=True):
+    for i, (a, r) in enumerate(zip(alphas, res[:len(alphas)], strict=True)):
         (T1p, T2p), tmin, tsep, tw3, dEp = TABLE2_001[a]
         m = r["m"]
         T1n, T2n = _polar16(a)
         vals = {"T1": T1n, "T2": T2n,
                 "t_min": m["t_first_min_w1"], "t_sep": m["t_sep"], "t_w3": m["t_w3_zero"],
-                "dE": m["dE_max_final"]}
+                "dE": float(conv.dE_max_final[i])}
         pub = {"T1": T1p, "T2": T2p, "t_min": tmin, "t_sep": tsep, "t_w3": tw3, "dE": dEp}
         units = {"T1": "N m", "T2": "N m", "t_min": "s", "t_sep": "s", "t_w3": "s",
                  "dE": "N m"}
@@ -334,7 +345,10 @@ def build_table2(out_dir, *, quick=False, progress=False) -> Item:
             tag = "E-001-T2-dE" if q == "dE" else TABLE2_ERRATA.get((a, q))
             note = ""
             if q == "dE":
-                note = (f"200 s tail estimate (spread {m['dE_max_final_spread']:.2g})")
+                note = (f"converged tail estimate: horizon {conv.t_end_used[i]:g} s, error "
+                        f"bound {conv.dE_max_final_bound[i]:.1g} N m"
+                        + ("" if conv.converged[i] else " (cap reached)")
+                        + f"; 200 s estimate {m['dE_max_final']:.4f}")
             if q in ("T1", "T2") and a == 70.0:
                 note = "printed '5.4715.03' (lost separator, E-001-T2-70)"
             if a == 31.08 and q not in ("T1", "T2"):
@@ -369,18 +383,20 @@ def build_table2(out_dir, *, quick=False, progress=False) -> Item:
                       ("-alpha [deg]", "T1 [N m]", "T2 [N m]", "t(w1,min) [s]", "t_sep [s]",
                        "t(w3=0) [s]", "dE_max(inf) [N m]", "motion"), rows,
                       f"{CRAFT_TXT}; T = 16 (cos alpha, sin alpha) N m (row 31.08: printed "
-                      "torque); t_end = 200 s; dE_max(inf): 200 s tail estimate.\n"
+                      "torque); t_end = 200 s; dE_max(inf): horizon grown until converged.\n"
                       f"Least dE_max(inf) at -alpha = {a_min:.2f} deg (paper "
                       f"{TEXT_001['alpha_min_dE']}). Deviations "
                       "beyond the printed digits: ERRATA.md E-001-T2-*")
     return Item("001-table2", "Table 2. Results for varying angle alpha and torque magnitude "
                 "16 N m", [path], nums,
-                "Event times, dE_max(inf) (200 s tail estimate) and motion class along |T| = "
-                "16 N m; the printed T1, T2 are compared with 16 (cos, sin) alpha. The 200 s "
-                "tail estimate has converged for every fast row but not for row 70, whose "
-                "crossing at 50.9 s leaves a short tail: 0.052 against 0.084 N m from 600 s "
-                "runs (001-border); that is the estimator's fixed horizon, not the paper "
-                "(ERRATA E-001-T2-dE). The dE_short rows show the mean of dE_max(t) over the "
+                "Event times (200 s runs), dE_max(inf) (converged tail estimate) and motion "
+                "class along |T| = 16 N m; the printed T1, T2 are compared with 16 (cos, sin) "
+                "alpha. dE_max(inf) is the tail estimate at a horizon doubled from 200 s "
+                "until its error bound (recovery/converge.py) is within 1e-3 relative or "
+                "1e-4 N m; the horizon and the bound of each row are in its note. The fixed "
+                "200 s horizon would leave row 70 (crossing at 50.9 s, w3 = 0 only at ~180 s) "
+                "at 0.052 N m; converged it is 0.084 N m (ERRATA E-001-T2-dE). "
+                "The dE_short rows show the mean of dE_max(t) over the "
                 f"last {SHORT_WINDOW_S:g} s: a short window does not give the printed column "
                 "either. "
                 + ("Quick mode: rows " + ", ".join(f"{a:g}" for a in alphas) + "."
@@ -799,21 +815,30 @@ FIG9_STEP_NM = 5.0
 FIG10_STEP_DEG = 5.0
 
 
-def _sweep_curve(torques, x, *, label, kind, fixed):
-    """One torque line of Figs. 9-10: the runs of :func:`runs` against eq. (48), summarised
-    by :func:`flatspin_jax.app.studies.fresnel_curve` (as the polar-sweep study), plus
+def _sweep_curve(torques, x, *, label, kind, fixed, converged=False, t_cap=FULL_T_CAP):
+    """One torque line of Figs. 9-10: the runs of :func:`runs` (``converged``: of
+    :func:`~flatspin_jax.recovery.converge.evaluate_converged`, each point at the horizon
+    where its error bound met the tolerance, at most ``t_cap`` [s]) against eq. (48), summarised by
+    :func:`flatspin_jax.app.studies.fresnel_curve` (as the polar-sweep study), plus
     ``mean_abs_diff_paper``: the mean of |numerical - eq. 48| [N m] over *every* sampled
     point, where a point without a recovery under T2 = 0 counts with its dE_max, a first
     integral under T1 alone (000 eqs. 10b, 19), so its asymptote is dE_max(0); eq. (48)
     gives the same value there (T2 = 0), so it adds a zero difference. That is the point
     alpha = 0 of Fig. 10b (|T| = 16 N m < T*)."""
-    rs = runs([(T, 200.0) for T in torques])
-    evs = [r["ev"] for r in rs]
-    c = fresnel_curve(CRAFT, OMEGA0, jax.tree.map(lambda *v: np.stack(v), *evs), x,
-                      label=label, kind=kind, fixed=fixed)
+    if converged:
+        cev = evaluate_converged(CRAFT, flat_spin(spin_rpm=PAPER_SPIN_RPM), np.array(torques),
+                                 t_cap=t_cap)
+        ev = cev.evaluation
+    else:
+        ev = jax.tree.map(lambda *v: np.stack(v), *[r["ev"] for r in runs(
+            [(T, 200.0) for T in torques])])
+    c = fresnel_curve(CRAFT, OMEGA0, ev, x, label=label, kind=kind, fixed=fixed)
+    if converged:
+        c["t_end_used"] = np.asarray(cev.t_end_used, float)
+        c["dE_bound"] = np.asarray(cev.dE_max_final_bound, float)
     num = np.array(c["dE_num"], float)
     constant = ~np.isfinite(num) & (np.asarray(c["torque"])[:, 1] == 0.0)
-    num[constant] = [r["m"]["dE_max_initial"] for r, k in zip(rs, constant, strict=True) if k]
+    num[constant] = np.asarray(ev.metrics.dE_max_initial, float)[constant]
     diff = np.abs(num - np.asarray(c["dE_fresnel"], float))
     c["mean_abs_diff_paper"] = float(np.mean(diff)) if np.all(np.isfinite(diff)) else math.nan
     c["n_constant"] = int(np.sum(constant))
@@ -826,10 +851,11 @@ def _truncated(x, printed):
     return math.floor(x * 10 ** d) / 10 ** d
 
 
-def _sweep_item(out_dir, curves, *, number, title, points, note=""):
+def _sweep_item(out_dir, curves, *, number, title, points, note="",
+                estimate="200 s tail estimate"):
     """The item of Figs. ``number`` a,b (9 or 10) from its two ``curves``: the plot, the mean
     absolute differences against 001 sec. 5.5 and the caption (``points`` says where the
-    curves were sampled, ``note`` is appended)."""
+    curves were sampled, ``note`` is appended, ``estimate`` names the numerical dE_max(inf))."""
     title = f"Figs. {number}. {title}"
     # the plot's title shows mean_abs_diff_all: give it the paper's average (every point)
     shown = [dict(c, mean_abs_diff_all=c["mean_abs_diff_paper"]) for c in curves]
@@ -837,7 +863,7 @@ def _sweep_item(out_dir, curves, *, number, title, points, note=""):
               "curves": shown, "paper_mean_abs_diff": dict(PAPER_MEAN_ABS_DIFF)}
     fig = plot_polar_sweep(result)
     fig.suptitle(f"001 Figs. {number}: " + r"$\Delta E_{max}(\infty)$, numerical "
-                 "(200 s tail estimate) vs Fresnel asymptote eq. (48); " + CRAFT_TXT, fontsize=10)
+                 f"({estimate}) vs Fresnel asymptote eq. (48); " + CRAFT_TXT, fontsize=10)
     path = save_figure(fig, out_dir, f"001_fig{number}.png")
     nums = []
     for c, sub in zip(curves, (f"{number}a", f"{number}b"), strict=True):
@@ -852,7 +878,7 @@ def _sweep_item(out_dir, curves, *, number, title, points, note=""):
                  f"{_truncated(mean, printed):.{_dec(printed)}f}; recovered points only "
                  f"{c['mean_abs_diff_all']:.2f}, fast only {c['mean_abs_diff_fast']:.2f} N m; "
                  f"classes fast/slow/none {c['n_fast']}/{c['n_slow']}/{c['n_no_recovery']}"))
-    caption = (f"dE_max(inf): 200 s tail estimate at {points} (points coloured by motion "
+    caption = (f"dE_max(inf): {estimate} at {points} (points coloured by motion "
                f"class) against the Fresnel asymptote eq. (48) (dashed){note}. The average "
                "|numerical - eq. 48| is over every sampled point, as 001 sec. 5.5 (ERRATA "
                f"E-001-F{number}: the sampling is not printed; this one gives the printed "
@@ -881,14 +907,23 @@ def build_fig10(out_dir, *, quick=False, progress=False) -> Item:
     curves = []
     for mag in (30.0, 16.0):
         T = [tuple(float(v) for v in polar_torque(mag, math.radians(a))[:2]) for a in al]
-        curves.append(_sweep_curve(T, al, label=f"|T|={mag:g}", kind="polar", fixed=mag))
-    return _sweep_item(out_dir, curves, number=10,
+        curves.append(_sweep_curve(T, al, label=f"|T|={mag:g}", kind="polar", fixed=mag,
+                                   converged=True, t_cap=QUICK_T_CAP if quick else FULL_T_CAP))
+    c16 = curves[1]  # |T| = 16 N m: the recovered points whose horizon grew beyond 200 s
+    longer = [f"{a:g} deg ({t:g} s)" for a, t, v in zip(c16["x"], c16["t_end_used"],
+                                                          c16["dE_num"], strict=True)
+              if np.isfinite(v) and t > 200.0]
+    return _sweep_item(out_dir, curves, number=10, estimate="converged tail estimate",
                        points=f"{len(al)} angles alpha (every {FIG10_STEP_DEG:g} deg)",
                        title="Analytical and numerical dE_max(inf) under varying torque angle "
                              "alpha (a: |T| = 30, b: |T| = 16 N m)",
-                       note="; no recovery at alpha = 0 for |T| = 16 N m < T*: the plot "
-                            "draws that point at 0, the average counts it at its constant "
-                            "dE_max = 54.83 N m, which eq. (48) also gives")
+                       note="; the converged tail estimate doubles the horizon from 200 s "
+                            "until its error bound (recovery/converge.py) is within 1e-3 "
+                            "relative or 1e-4 N m (|T| = 16 N m, horizons beyond 200 s: "
+                            + (", ".join(longer) or "none") + "); no recovery at alpha = 0 "
+                            "for |T| = 16 N m < T*: the plot draws that point at 0, the "
+                            "average counts it at its constant dE_max = 54.83 N m, which eq. "
+                            "(48) also gives")
 
 
 # -- the fast/slow border at |T| = 16 N m ------------------------------------------------------
