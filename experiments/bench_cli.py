@@ -8,8 +8,8 @@ folder, "warm" reuses the folder a previous case filled. Cases (targets on 2 cor
 * ``flatspin design`` (defaults) cold (<= 30 s) and warm (<= 10 s);
 * ``flatspin optimize --magnitude 16`` cold (<= 15 s);
 * ``flatspin simulate --torque 10 -10`` warm (<= 3 s);
-* ``flatspin plan`` on the built-in papers' craft and on each craft file of
-  ``experiments/crafts/``, cold (<= 60 s each); the plan's own stage times (constant,
+* ``flatspin plan`` on the built-in papers' craft (cold and warm) and on each craft file
+  of ``experiments/crafts/`` (cold), <= 60 s each; the plan's own stage times (constant,
   duty, synchronous, figure) are printed beside them.
 
 ``--cases design optimize simulate plan`` picks the groups to run (default all).
@@ -138,8 +138,8 @@ def main(argv=None) -> int:
          False, 3.0),
     ]
     crafts = sorted(f for f in os.listdir(os.path.join(HERE, "crafts")) if f.endswith(".json"))
-    cases += [("plan cold", ["plan", "--out", os.path.join(work, "plan0"), "--json"], True,
-               60.0)]
+    plan = ["plan", "--out", os.path.join(work, "plan0"), "--json"]
+    cases += [("plan cold", plan, True, 60.0), ("plan warm", plan, False, 60.0)]
     cases += [(f"plan {c} cold", ["plan", "--craft", os.path.join(HERE, "crafts", c), "--out",
                                   os.path.join(work, f"plan{k + 1}"), "--json"], True, 60.0)
               for k, c in enumerate(crafts)]
