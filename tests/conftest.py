@@ -40,3 +40,20 @@ def quick_reproduction(tmp_path_factory):
     report = write_report(items, out, papers=("000", "001", "beyond"), quick=True,
                           elapsed_s=time.perf_counter() - t0)
     return {"items": {it.id: it for it in items}, "report": report, "out": out}
+
+
+def pytest_xdist_make_scheduler(config, log):
+    """With ``--dist loadfile`` (the README's test command) the three reproduction test
+    files share one work unit: they all read the session fixture ``quick_reproduction``,
+    whose build is the longest single setup of the suite, and in one worker it is built
+    once instead of once per worker that draws one of the files."""
+    if config.getoption("dist", None) != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class _ReproductionTogether(LoadFileScheduling):
+        def _split_scope(self, nodeid):
+            scope = super()._split_scope(nodeid)
+            return "reproduction" if "/test_reproduce_" in "/" + scope else scope
+
+    return _ReproductionTogether(config, log)

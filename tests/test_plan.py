@@ -68,16 +68,31 @@ def replay(report, plan):
     return t_sep, float(ang.max()), prop, y
 
 
-@pytest.fixture(scope="module")
-def plan_report(tmp_path_factory):
+def _run(kinds):
+    import tempfile
+
     from flatspin_jax.app.plan_job import run_plan
     from flatspin_jax.physics.thrusters import paper_rcs_craft
 
-    out = str(tmp_path_factory.mktemp("plan"))
     # A short duty search (its result is checked only against the constant start, which
-    # the guarded Adam never does worse than) keeps the test's share of the suite small.
-    return run_plan(paper_rcs_craft(), out, nu_max_deg=5.0, duty_steps=8, progress=False,
+    # the guarded Adam never does worse than) and a 120 s synchronous horizon (this craft's
+    # laws stop firing by ~20 s) keep the test's share of the suite small.
+    return run_plan(paper_rcs_craft(), tempfile.mkdtemp(prefix="plan_"), nu_max_deg=5.0,
+                    kinds=kinds, duty_steps=8, sync_t_max=120.0, progress=False,
                     figure=False)
+
+
+@pytest.fixture(scope="module")
+def plan_report():
+    """Constant and synchronous plans of the papers' craft (the duty plan's compile of
+    its own Adam step and pulse trains is left to the slow test below; its pulse trains
+    are replayed against scipy in tests/test_schedule.py)."""
+    return _run(("constant", "synchronous"))
+
+
+@pytest.fixture(scope="module")
+def full_report():
+    return _run(("constant", "duty", "synchronous"))
 
 
 def test_json_schema(plan_report):
@@ -87,7 +102,7 @@ def test_json_schema(plan_report):
         assert set(th) >= {"id", "position", "direction", "thrust_n", "isp_s", "min_on_s"}
     assert len(r["omega0"]) == 3
     kinds = [p["kind"] for p in r["plans"]]
-    assert set(kinds) == {"constant", "duty", "synchronous"}
+    assert set(kinds) == {"constant", "synchronous"}
     for p in r["plans"]:
         assert set(p) >= {"kind", "firings", "propellant_kg", "t_sep", "nu_final_deg", "t_end"}
         for f in p["firings"]:
@@ -98,24 +113,38 @@ def test_json_schema(plan_report):
                                        if p["meets_nu_max"])
 
 
-@pytest.mark.parametrize("kind", ["constant", "duty", "synchronous"])
-def test_plan_replays_from_its_json(plan_report, kind):
+def _check_replay(report, kind):
     """Every plan replayed with scipy from its firings alone: the same crossing, final
     nutation and propellant. Tolerances: both solves at rtol <= 1e-10 over a few hundred
     segments (errors ~1e-9 relative); the crossing time to 1e-6 s; the nutation to 1e-4 deg
     (the reference's max over 40001 samples is low by at most ~(dt lambda)^2/2 of the
     angle, < 1e-5 deg here); the propellant exactly up to rounding."""
-    p = next(q for q in plan_report["plans"] if q["kind"] == kind)
-    t_sep, nu, prop, y_end = replay(plan_report, p)
+    p = next(q for q in report["plans"] if q["kind"] == kind)
+    t_sep, nu, prop, y_end = replay(report, p)
     assert math.isfinite(t_sep)
     # No despinning: the replayed end state keeps the flat spin's angular momentum.
-    I = np.asarray(plan_report["craft"]["inertia"])
-    H0 = np.linalg.norm(I * np.asarray(plan_report["omega0"]))
+    I = np.asarray(report["craft"]["inertia"])
+    H0 = np.linalg.norm(I * np.asarray(report["omega0"]))
     assert np.linalg.norm(I * y_end) >= H0 * (1 - 1e-6)
     assert abs(t_sep - p["t_sep"]) < 1e-6
     assert abs(nu - p["nu_final_deg"]) < 1e-4
-    assert nu <= plan_report["nu_max_deg"] + 1e-4
+    assert nu <= report["nu_max_deg"] + 1e-4
     assert abs(prop - p["propellant_kg"]) < 1e-12 * max(1.0, prop)
+
+
+@pytest.mark.parametrize("kind", ["constant", "synchronous"])
+def test_plan_replays_from_its_json(plan_report, kind):
+    _check_replay(plan_report, kind)
+
+
+@pytest.mark.slow  # the duty search's own compiles (~20 s)
+def test_duty_plan_replays_and_is_no_worse_than_constant(full_report):
+    """Replayed like the others; and the duty search starts from the best constant subset
+    (u = 1), the guarded Adam keeps its best point, so the averaged plan is never worse;
+    the pulsed plan may differ from the average by the PWM error, bounded here by 5 %."""
+    _check_replay(full_report, "duty")
+    plans = {p["kind"]: p for p in full_report["plans"]}
+    assert plans["duty"]["propellant_kg"] <= 1.05 * plans["constant"]["propellant_kg"]
 
 
 def test_synchronous_beats_constant_in_propellant(plan_report):
@@ -124,14 +153,6 @@ def test_synchronous_beats_constant_in_propellant(plan_report):
     (energy-rate argument of design/plan.py)."""
     plans = {p["kind"]: p for p in plan_report["plans"]}
     assert plans["synchronous"]["propellant_kg"] < plans["constant"]["propellant_kg"]
-
-
-def test_duty_no_worse_than_constant(plan_report):
-    """The duty search starts from the best constant subset (u = 1), and the guarded Adam
-    keeps its best point, so the averaged plan is never worse; the pulsed plan may differ
-    from the average by the PWM error, bounded here by 5 %."""
-    plans = {p["kind"]: p for p in plan_report["plans"]}
-    assert plans["duty"]["propellant_kg"] <= 1.05 * plans["constant"]["propellant_kg"]
 
 
 def test_constant_plan_is_the_least_propellant_subset(paper_craft):

@@ -34,16 +34,19 @@ __all__ = ["run_plan", "plan_lines"]
 
 def run_plan(craft_file, out_dir: str | None, *, omega0=None, nu_max_deg: float = 5.0,
              kinds=("constant", "duty", "synchronous"), h_min: float = 1.0,
-             duty_steps: int = 60, progress: bool = True, figure: bool = True) -> dict:
+             duty_steps: int = 60, sync_t_max: float = 600.0, progress: bool = True,
+             figure: bool = True) -> dict:
     """Plan the recovery of ``craft_file`` (module docstring); figures and ``plan.json``
-    go to ``out_dir`` (None: nothing written); ``kinds``, ``h_min`` and ``duty_steps`` as in
+    go to ``out_dir`` (None: nothing written); ``kinds``, ``h_min``, ``duty_steps`` and
+    ``sync_t_max`` as in
     :func:`~flatspin_jax.design.plan.plan_recovery`. Returns the JSON-ready dict."""
     from ..design.plan import plan_recovery
     from ..physics.thrusters import craft_to_dict
 
     t0 = time.perf_counter()
     res = plan_recovery(craft_file, omega0=omega0, nu_max_deg=nu_max_deg, kinds=kinds,
-                        h_min=h_min, duty_steps=duty_steps, progress=progress)
+                        h_min=h_min, duty_steps=duty_steps, sync_t_max=sync_t_max,
+                        progress=progress)
     w0 = list(map(float, craft_file.omega0 if omega0 is None else omega0))
     d = craft_to_dict(craft_file)
     report = {
