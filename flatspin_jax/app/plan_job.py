@@ -34,7 +34,7 @@ __all__ = ["run_plan", "plan_lines"]
 
 def run_plan(craft_file, out_dir: str | None, *, omega0=None, nu_max_deg: float = 5.0,
              kinds=("constant", "duty", "synchronous"), h_min: float = 1.0,
-             duty_steps: int = 60, sync_t_max: float = 600.0, progress: bool = True,
+             duty_steps: int = 30, sync_t_max: float = 600.0, progress: bool = True,
              figure: bool = True) -> dict:
     """Plan the recovery of ``craft_file`` (module docstring); figures and ``plan.json``
     go to ``out_dir`` (None: nothing written); ``kinds``, ``h_min``, ``duty_steps`` and

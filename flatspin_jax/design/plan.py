@@ -262,7 +262,7 @@ def duty_loss(u, lane, data):
 
 def duty_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, table: dict, *,
               nu_max: float, t_max: float = 300.0, h_min: float = 1.0, n_starts: int = 3,
-              max_steps: int = 60, pwm_period_s: float = 1.0, progress: bool = False):
+              max_steps: int = 30, pwm_period_s: float = 1.0, progress: bool = False):
     """The least-propellant duty-cycled firing (module docstring), started from the
     ``n_starts`` cheapest constant subsets of ``table`` (:func:`constant_plan`).
     Returns (plan or None, candidates [(label, propellant, t_end)])."""
@@ -300,8 +300,13 @@ def duty_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, table: dict, *,
     lanes = {"tau": jnp.asarray(np.broadcast_to(tau_g, (len(order), p, 3)), f),
              "mdot": jnp.asarray(np.broadcast_to(mdot_g, (len(order), p)), f),
              "lo": jnp.zeros((len(order), p), f), "hi": jnp.asarray(box, f)}
+    # The loss needs the trajectory only up to the cut-off (the class is settled by then:
+    # the crossing and the second w1 minimum come first), so it solves to 1.5 times the
+    # latest start's cut-off instead of t_max (68 s instead of 300 s on the papers'
+    # craft); a lane whose cut-off would move past that counts as a jump and backs off.
+    horizon = min(t_max, 1.5 * max(float(table["t_off"][j]) for j in order))
     data = {"inertia": jnp.asarray(craft.inertia, f), "omega0": jnp.asarray(omega0, f),
-            "nu_max": jnp.asarray(nu_max, f), "t_end": jnp.asarray(t_max, f),
+            "nu_max": jnp.asarray(nu_max, f), "t_end": jnp.asarray(horizon, f),
             "p_ref": jnp.asarray(prop[order[0]], f),
             "H_min": jnp.asarray(h_min * _momentum(craft, omega0) * (1 - 1e-9), f)}
     run = projected_adam(duty_loss, x0, clip_to_box, lanes, data,
@@ -448,12 +453,13 @@ def pareto_indices(prop, times) -> list[int]:
 def plan_recovery(craft_file: CraftFile, *, omega0=None, nu_max_deg: float = 5.0,
                   t_max: float = 300.0, sync_t_max: float = 600.0,
                   kinds=("constant", "duty", "synchronous"), h_min: float = 1.0,
-                  duty_steps: int = 60, progress: bool = False) -> PlanResult:
+                  duty_steps: int = 30, progress: bool = False) -> PlanResult:
     """Plans of every kind for ``craft_file`` (its thrusters, inertia and measured rates,
     or ``omega0`` [rad/s] instead) with final coast nutation <= ``nu_max_deg`` [deg];
     ``t_max`` [s] the horizon of the constant and duty firings, ``sync_t_max`` [s] of the
     synchronous law, ``h_min`` the fraction of |H(0)| every plan must keep (module
-    docstring), ``duty_steps`` the most Adam steps of the duty search. The
+    docstring), ``duty_steps`` the most Adam steps of the duty search (30: on the papers'
+    craft the next 30 steps gain another 0.9 % of propellant, measured). The
     recommended plan is the one with the least propellant among
     those meeting nu_max (module docstring)."""
     if not isinstance(craft_file, CraftFile):

@@ -58,7 +58,9 @@ Measured error at t_end = 200 s against 1500-3000 s runs (tests/test_paper_001.p
 (4.87532 vs 4.8753 N m), below 0.001 s for t_s. A recovery late in the horizon is not yet
 asymptotic (001 Table 2 row 70 deg: 0.052 vs 0.084 N m): ``dE_max_final_spread``, the half
 range of the corrected samples, bounds the error in every case we measured; treat a spread
-comparable to the value as "extend t_end".
+comparable to the value as "extend t_end". :mod:`flatspin_jax.recovery.converge` does
+that: an error bound from the estimates at nested horizons, and the horizon doubled per case
+until the bound meets a tolerance.
 """
 
 from __future__ import annotations
