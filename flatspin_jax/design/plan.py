@@ -47,7 +47,7 @@ best equatorial firing). ``h_min = 0`` allows such plans.
 
 The comparison: propellant, time to the separatrix crossing, time to nu <= nu_max (the end
 of the last pulse), final nutation, for each kind; and the propellant-time Pareto front of
-every candidate evaluated (constant subsets, duty end points, synchronous laws).
+every candidate evaluated (constant subsets, the duty plan, synchronous laws).
 """
 
 from __future__ import annotations
@@ -172,26 +172,31 @@ def subset_torques(thrusters: ThrusterSet):
             [v[2] for v in vals])
 
 
-def _schedule_result(craft, omega0, thrusters, firings, n, t_end=None, n_segments=None,
-                     max_steps_per_segment=4096):
-    sched = schedule_from_firings(firings, n, t_end=t_end, n_segments=n_segments)
-    res = simulate_schedule(craft, omega0, thrusters, sched,
-                            max_steps_per_segment=max_steps_per_segment)
-    return sched, res
-
-
 def _plan_from(kind, craft, thrusters, sched, res, nu_max, torque, details):
     nu = float(res.nu_end)
-    ids = thrusters.ids
     w = np.asarray(res.omega_end, float)
-    return Plan(kind=kind, firings=firings_from_schedule(sched, ids),
+    return Plan(kind=kind, firings=firings_from_schedule(sched, thrusters.ids),
                 propellant_kg=float(res.propellant_kg), t_sep=float(res.t_sep),
                 t_end=float(res.t_end), nu_final_deg=math.degrees(nu) if math.isfinite(nu)
-                else math.nan, meets_nu_max=bool(math.isfinite(nu) and nu <= nu_max * (1 + 1e-6)),
+                else math.nan, meets_nu_max=bool(_within_nu_max(nu, nu_max)),
                 torque=None if torque is None else tuple(float(v) for v in torque),
                 details=details, spin_rate_x_rpm=float(rad_s_to_rpm(w[0])),
-                H_end=float(np.linalg.norm(np.asarray(craft.inertia, float) * w)),
-                schedule=sched)
+                H_end=float(_momentum(craft, w)), schedule=sched)
+
+
+def _within_nu_max(nu_end, nu_max):
+    """Final coast nutation <= nu_max [rad] (NaN: False); a relative 1e-6 slack for a
+    cut-off located on the bound itself."""
+    nu_end = np.asarray(nu_end, float)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(nu_end) & (nu_end <= nu_max * (1 + 1e-6))
+
+
+def _acceptable(craft, omega0, res, nu_max, h_min):
+    """The plans' one acceptance rule on (batched) schedule results: recovered (a
+    crossing), final nutation <= nu_max, and |H| kept (module docstring)."""
+    return (_within_nu_max(res.nu_end, nu_max) & np.isfinite(np.asarray(res.t_sep, float))
+            & _keeps_momentum(craft, omega0, np.asarray(res.omega_end), h_min))
 
 
 def constant_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_max: float,
@@ -200,8 +205,8 @@ def constant_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_max: 
 
     Returns (plan or None, table) with table = dict of numpy arrays over the distinct
     subset torques: ``torque`` (M, 3), ``flow`` [kg/s], ``subsets``, ``motion`` (Taylor
-    engine codes), ``t_off`` [s] (NaN: not fast, or nu_max not reached by ``t_max``),
-    ``propellant`` [kg]."""
+    engine codes), ``t_off`` [s] (NaN: not fast, nu_max not reached by ``t_max``, or |H|
+    at the cut-off below ``h_min`` |H(0)|), ``propellant`` [kg]."""
     T, flow, subs = subset_torques(thrusters)
     cls = classify_batch(craft, omega0, T, t_end=t_max)
     fast = np.asarray(cls.motion) == FAST_RECOVERY
@@ -218,7 +223,8 @@ def constant_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_max: 
         return None, table
     j = int(np.nanargmin(prop))
     firings = [(i, 0.0, float(t_off[j])) for i in subs[j]]
-    sched, res = _schedule_result(craft, omega0, thrusters, firings, thrusters.n)
+    sched = schedule_from_firings(firings, thrusters.n)
+    res = simulate_schedule(craft, omega0, thrusters, sched)
     plan = _plan_from("constant", craft, thrusters, sched, res, nu_max, T[j],
                       {"subset": [thrusters.ids[i] for i in subs[j]],
                        "cut_off_s": float(t_off[j])})
@@ -314,8 +320,7 @@ def duty_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, table: dict, *,
                                              max_steps=max_steps,
                                              tol=1e-3, jump=0.02),
                          progress=progress, label="u", unit="")
-    cands = [(f"duty start {r}", float(v) * float(prop[order[0]]), math.nan)
-             for r, v in enumerate(run.value) if np.isfinite(v)]
+    cands = []
     # The averaged optimum of a lane may sit where the coast nutation only just dips
     # under nu_max, a dip that the pulses (off the average by O(P / T_nut)) can miss:
     # the lanes are tried best first until one's pulse train meets nu_max.
@@ -365,9 +370,7 @@ def _pulsed(craft, omega0, thrusters, u, nu_max, t_max, pwm_period_s, h_min):
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *trains)
     out = jax.vmap(lambda sc: simulate_schedule(craft, omega0, thrusters, sc,
                                                 max_steps_per_segment=256))(stacked)
-    nu_c, ts_c = np.asarray(out.nu_end), np.asarray(out.t_sep)
-    meets = (np.isfinite(nu_c) & (nu_c <= nu_max * (1 + 1e-6)) & np.isfinite(ts_c)
-             & _keeps_momentum(craft, omega0, np.asarray(out.omega_end), h_min))
+    meets = _acceptable(craft, omega0, out, nu_max, h_min)
     if not meets.any():
         return None
     k = int(np.argmax(meets))
@@ -410,11 +413,9 @@ def synchronous_plan(craft: Spacecraft, omega0, thrusters: ThrusterSet, *, nu_ma
                                     control_period=control_period)
 
     scheds, res = jax.vmap(one)(laws)
-    nu = np.asarray(res.nu_end)
     prop = np.asarray(res.propellant_kg)
     t_end = np.asarray(res.t_end)
-    meets = (np.isfinite(nu) & (nu <= nu_max * (1 + 1e-6)) & np.isfinite(np.asarray(res.t_sep))
-             & _keeps_momentum(craft, omega0, np.asarray(res.omega_end), h_min))
+    meets = _acceptable(craft, omega0, res, nu_max, h_min)
     names = ["recover_rate", "damp_rate", "switch_margin", "lead_s"]
     cands = [(f"synchronous law {k}", float(prop[k]), float(t_end[k]))
              for k in range(len(prop)) if meets[k]]
@@ -516,7 +517,7 @@ def plan_recovery(craft_file: CraftFile, *, omega0=None, nu_max_deg: float = 5.0
         log("duty-cycled firing: projected Adam on the duty cycles ...")
         plan, c = duty_plan(craft, w0, thr, table, nu_max=nu_max, t_max=t_max,
                             h_min=h_min, max_steps=duty_steps, progress=progress)
-        cands += [x for x in c if np.isfinite(x[2])]
+        cands += c
         if plan is not None:
             plans.append(plan)
         else:
