@@ -234,8 +234,8 @@ def test_cli_grid_json_out_dir(capsys, tmp_path):
     # The fourth-quadrant cells that ran on to --t-cap: their own sweep, and zones.csv.
     assert p["n_extended"] == 6 and p["counts"]["unresolved"] == 0
     assert p["t_cap"] == zonemap.T_CAP  # the CLI default is the library's
-    # (padded to 256 cells with copies of the last, which share the compiled loop)
-    assert len((out_dir / "extended" / "results.csv").read_text().splitlines()) == 1 + 256
+    # exactly those cells (the engine pads its batches itself, without running the padding)
+    assert len((out_dir / "extended" / "results.csv").read_text().splitlines()) == 1 + 6
     import csv
 
     with open(out_dir / "zones.csv") as f:

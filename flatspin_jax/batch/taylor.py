@@ -318,9 +318,13 @@ def _unpack(Z, W):
 # -- the lock-step lanes -----------------------------------------------------------------
 
 
-def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, *, order, tol, lanes, refill_every,
-               max_iters, max_steps, samples=1):
-    """Integrate all cases (m1c.. of shape (Ncell,), rad/s^2) on ``lanes`` lock-step lanes.
+def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, n_live=None, *, order, tol, lanes,
+               refill_every, max_iters, max_steps, samples=1):
+    """Integrate the cases (m1c.. of shape (Ncell,), rad/s^2) on ``lanes`` lock-step lanes.
+
+    Only the first ``n_live`` (a traced int32 scalar; default Ncell) are run: the queue is
+    padded to a size bucket (:func:`_bucket`) so that one compilation serves every batch
+    size in it, and the padding is never integrated.
 
     Classification (``tp`` None): a lane stops at its crossing, at ``t_end`` or after
     ``max_steps`` steps (then its case is not ok). Returns per-case arrays: minima count,
@@ -334,6 +338,7 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, *, order, tol, lanes, refil
     dtype = m1c.dtype
     cdtype = jnp.result_type(dtype, jnp.complex64)
     ncell = m1c.shape[0]
+    live_n = jnp.asarray(ncell if n_live is None else n_live, jnp.int32)
     L = lanes
     tail = tp is not None
     # Shared (scalar k, one (3,) w0) or per-case (k: three (Ncell,) arrays, w0: a tuple
@@ -362,7 +367,7 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, *, order, tol, lanes, refil
         extra = dict(k1=k[0][ci], k2=k[1][ci], k3=k[2][ci]) if per_k else {}
         if not tail:
             return dict(
-                cell=cell, act=cell < ncell, Z=z0, W=wz, Zp=z0, Wp=wz,
+                cell=cell, act=cell < live_n, Z=z0, W=wz, Zp=z0, Wp=wz,
                 m1=m1c[ci], m2=m2c[ci], m3=m3c[ci], **extra,
                 n_min=jnp.zeros((L,), i32), found=jnp.zeros((L,), bool),
                 n_steps=jnp.zeros((L,), i32),
@@ -375,7 +380,7 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, *, order, tol, lanes, refil
         recs = {f"{r}{f}": (zc if f in "ZW" else zr)
                 for r in ("r1", "r2", "rs", "r3", "r4") for f in "ZWTLH"}
         return dict(
-            cell=cell, act=cell < ncell, Z=z0, W=wz,
+            cell=cell, act=cell < live_n, Z=z0, W=wz,
             m1=m1, m2=m2c[ci], m3=m3c[ci], **extra,
             im1=jnp.where(m1 > 0, 1.0 / jnp.where(m1 > 0, m1, 1.0), 0.0),
             n_min=jnp.zeros((L,), i32), found=jnp.zeros((L,), bool),
@@ -580,7 +585,7 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, *, order, tol, lanes, refil
     def horizon_end(st, out):
         """The tail: lanes paused at a horizon T_j get its estimates and bounds (written
         to ``out`` from T_1 = t_end on) and either stop or go on to T_(j+1) = 2 T_j."""
-        paused = (~st["act"]) & (st["ni"] == tail_sums.N_SAMPLES) & (st["cell"] < ncell)
+        paused = (~st["act"]) & (st["ni"] == tail_sums.N_SAMPLES) & (st["cell"] < live_n)
         T, j, found = st["Tw"], st["j"], st["found"]
         has_m1 = st["m1"] > 0
         dE, ts = tail_sums.window_estimate({key: st[key] for key in tail_sums.SUM_KEYS},
@@ -624,7 +629,7 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, *, order, tol, lanes, refil
     def harvest_refill(st, out, next_cell):
         if tail:
             st, out = horizon_end(st, out)
-        fin = (~st["act"]) & (st["cell"] < ncell)
+        fin = (~st["act"]) & (st["cell"] < live_n)
         idx = jnp.where(fin, st["cell"], ncell)  # out of range: dropped
         out = dict(out)
         if tail:
@@ -664,7 +669,7 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, *, order, tol, lanes, refil
 
     def cond(carry):
         st, _, next_cell, it = carry
-        return (jnp.any(st["act"]) | (next_cell < ncell)) & (it < max_iters)
+        return (jnp.any(st["act"]) | (next_cell < live_n)) & (it < max_iters)
 
     def body(carry):
         st, out, next_cell, it = carry
@@ -675,16 +680,19 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, *, order, tol, lanes, refil
     carry = (fresh(jnp.arange(L, dtype=i32)), out0, jnp.asarray(L, i32), jnp.asarray(0, i32))
     st, out, _, it = lax.while_loop(cond, body, carry)
     # Lanes still running at max_iters keep ok = False; report their steps.
-    idx = jnp.where(st["cell"] < ncell, st["cell"], ncell)
+    idx = jnp.where(st["cell"] < live_n, st["cell"], ncell)
     out["n_steps"] = out["n_steps"].at[idx].set(st["n_steps"], mode="drop")
     return out, it
 
 
 @partial(jax.jit, static_argnames=("order", "tol", "lanes", "refill_every", "max_iters",
                                    "max_steps", "samples"))
-def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, tp=None, *, order, tol, lanes, refill_every,
-               max_iters, max_steps, samples=1):
-    out, it = _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp, order=order, tol=tol, lanes=lanes,
+def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, tp=None, n_live=None, *, order, tol, lanes,
+               refill_every, max_iters, max_steps, samples=1):
+    # n_live arrives as this device's (1,) slice (shard_map) or a (1,) array.
+    n_live = None if n_live is None else n_live[0]
+    out, it = _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp, n_live, order=order, tol=tol,
+                         lanes=lanes,
                          refill_every=refill_every, max_iters=max_iters, max_steps=max_steps,
                          samples=samples)
     return out, it[None]
@@ -788,8 +796,9 @@ def classify_batch(
 
     ``tol``: local Taylor tolerance (default 1e-13 in float64, 1e-6 in float32); ``order``
     overrides the Jorba-Zou order. ``lanes`` cases run in lock-step per device (None:
-    N per device / 8, clipped to [256, 2048]) and finished lanes are refilled every
-    ``refill_every`` steps; ``max_iters`` bounds the lock-step iterations per device and
+    the largest power of two <= N per device, / 8, clipped to [256, 2048]) and finished
+    lanes are refilled every ``refill_every`` steps; ``max_iters`` bounds the lock-step
+    iterations per device and
     ``max_steps`` the Taylor steps per case: a case cut off by either is ``unfinished``
     (``ok`` False, module docstring), never a class. Rows with T1 < 0 are run as their
     mirror (:func:`half_plane`, module docstring).
@@ -799,7 +808,7 @@ def classify_batch(
     only the wall time, never a result. The batch splits evenly over ``devices``
     (default: all local accelerators; on CPU one device, whose thread pool already uses
     every core). Returns a :class:`TaylorResult` of numpy arrays; compilation happens
-    on the first call for each (N per device, options).
+    on the first call for each size bucket of N per device (:func:`_bucket`) and options.
     """
     out, ctx = _run_batch(craft, omega0, torques, t_end=t_end, tol=tol, order=order,
                           dtype=dtype, lanes=lanes, refill_every=refill_every,
@@ -937,15 +946,17 @@ def residual_batch(
     :class:`TaylorResidual`). The craft, state and engine options are those of
     :func:`classify_batch` (per-case craft and states, T1 < 0 run as the mirror, whose
     tail estimates are those of the original motion: E and H^2 are the same), except
-    ``lanes`` (default N per device / 16, clipped to [64, 1024]: the lanes' lengths differ
-    far more) and ``schedule``, which may also be an array (N,) of expected lengths, run
+    ``lanes`` (default the largest power of two <= N per device, / 16, in [64, 1024]: the
+    lanes' lengths differ far more) and ``schedule``, which may also be an array (N,) of
+    expected lengths, run
     longest first (NaN first), e.g. the crossing times ``classify_batch(...).t_sep`` (a
     late crossing needs a long tail; measured on the recovering cells of the 64^2 and
     128^2 maps: within the noise of "auto", +-20 %). float64 is the validated path;
     ``dtype=jnp.float32`` runs (tol 1e-6), but the window sums then carry rounding errors
     that the bounds do not cover (measured: 1e-5 relative in dE_max(inf) at 200 s, 0.6 %
     for 001 Table 2 row 65 at 800 s). Returns a :class:`TaylorResidual` of numpy arrays;
-    compilation happens on the first call for each (N per device, options).
+    compilation happens on the first call for each size bucket of N per device
+    (:func:`_bucket`) and options.
     """
     t_end, t_cap = float(t_end), float(t_cap)
     if not (math.isfinite(t_end) and t_end > 0):
@@ -1104,14 +1115,18 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
     devices = list(devices)
     nd = len(devices)
     per = -(-n // nd)
+    # The queue of each device is padded to a size bucket and only its first cases run
+    # (``n_live``), so one compilation serves every batch size of a bucket; the lanes
+    # follow from the bucket, so they are the same for all sizes in it.
+    size = _bucket(per)
     if lanes is None and tail is None:  # measured on the 128^2 and 256^2 zone maps (2-core CPU)
-        lanes = int(min(2048, max(256, 1 << max(0, (per // 8).bit_length() - 1))))
+        lanes = int(min(2048, max(256, (size // 2) // 8)))
     elif lanes is None:
         # The tail's lanes differ in length by 20x (a 3200 s horizon against 200 s) and
         # the batch takes at least as many lock-step iterations as its longest lane:
         # fewer lanes per case (measured on the recovering cells of a 64^2 map).
-        lanes = int(min(1024, max(64, 1 << max(0, (per // 16).bit_length() - 1))))
-    kw = dict(order=order, tol=float(tol), lanes=int(max(1, min(lanes, per))),
+        lanes = int(min(1024, max(64, (size // 2) // 16)))
+    kw = dict(order=order, tol=float(tol), lanes=int(max(1, min(lanes, size))),
               refill_every=int(refill_every), max_iters=int(max_iters),
               max_steps=int(max_steps))
     if tail is not None:
@@ -1120,9 +1135,11 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
     # other lanes at the end), then dealt round-robin to the devices so each gets the
     # same mix. src[pos] = the case at queue position pos (padding repeats the last).
     queue = _schedule(m, w0_np, schedule)
-    src_pos = np.arange(per * nd).reshape(per, nd).T.reshape(-1)
+    src_pos = np.arange(size * nd).reshape(size, nd).T.reshape(-1)
     valid = src_pos < n
     src = queue[np.minimum(src_pos, n - 1)]
+    # Cases per device: device d holds the queue positions d, d + nd, ..., first.
+    n_live = np.sum(valid.reshape(nd, size), axis=1).astype(np.int32)
     mp = m[src]
     if nd == 1:
         put = partial(jax.device_put, device=devices[0])
@@ -1145,12 +1162,13 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
             tp = dict(A=put(np.ascontiguousarray(Ai.astype(npdt))),
                       sE=put(np.ascontiguousarray((Bi * Ci / (2 * Ai)).astype(npdt))))
         tp.update({key: jnp.asarray(v, dtype) for key, v in tail.items()})
+    live = put(n_live)
     if nd == 1:
-        out, _ = _lanes_jit(*cols, w0_arg, k_arg, te, tp, **kw)
+        out, _ = _lanes_jit(*cols, w0_arg, k_arg, te, tp, live, **kw)
     else:
         f = _sharded(mesh, kw, w0 is None, kc is not None, tp is not None,
                      inertia.ndim == 2)
-        out, _ = f(*cols, w0_arg, k_arg, te, tp)
+        out, _ = f(*cols, w0_arg, k_arg, te, tp, live)
     def unqueue(x):
         x = np.asarray(x)
         y = np.empty((n,) + x.shape[1:], x.dtype)
@@ -1257,8 +1275,22 @@ def _schedule(m, w0, schedule):
     return np.lexsort((-key3, -key2)).astype(np.int64)
 
 
+#: Smallest queue bucket per device (:func:`_bucket`).
+MIN_BUCKET = 1024
+
+
+def _bucket(n: int) -> int:
+    """Queue length per device for n cases: the least power of two above n, at least
+    :data:`MIN_BUCKET`. Each bucket is one compilation of the lanes' loop (5-10 s on 2
+    cores); padding costs only memory, as padded cases are never run. Strictly above n,
+    so that the default lanes (from half the bucket) are those of the largest power of two
+    <= n, as they were chosen for the measured zone maps."""
+    return max(MIN_BUCKET, 1 << int(n).bit_length())
+
+
 def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device):
-    """Pad the records to a power-of-two bucket (few recompiles) and refine them.
+    """Pad the records to a power-of-two size (one compilation per size, 3-4 s on 2
+    cores, while the refinement itself is cheap) and refine them.
 
     ``kind``: the condition of each record (:func:`_locate`; a bool array: the crossing
     or a w1 minimum). ``k``: the shared coefficients (three scalars) or per-record ones,
@@ -1267,8 +1299,7 @@ def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device):
     n = Z.shape[0]
     if n == 0:
         return np.zeros((0,), Hi.dtype)
-    quantum = max(256, 1 << max(0, (n - 1).bit_length() - 3))  # <= 12.5 % padding
-    size = -(-n // quantum) * quantum
+    size = max(1024, 1 << (n - 1).bit_length())
     pad = size - n
 
     def padded(x):
@@ -1300,7 +1331,8 @@ def _sharded(mesh, kw, per_w0=False, per_k=False, tail=False, per_inertia=False)
             spec_tp = dict(A=P("d") if per_inertia else P(), sE=P("d") if per_inertia else P(),
                            **{name: P() for name in _TAIL_OPTIONS})
         f = jax.shard_map(body, mesh=mesh,
-                          in_specs=(P("d"), P("d"), P("d"), spec_w0, spec_k, P(), spec_tp),
+                          in_specs=(P("d"), P("d"), P("d"), spec_w0, spec_k, P(), spec_tp,
+                                    P("d")),
                           out_specs=(P("d"), P("d")), check_vma=False)
         _SHARDED_CACHE[key] = jax.jit(f)
     return _SHARDED_CACHE[key]

@@ -34,9 +34,7 @@ cell without a crossing by then runs on to ``t_cap``: a crossing after ``t_end``
 a recovery (001 sec. 3.4), while elsewhere a cell without a crossing is periodic (the
 axes) or divergent (the first quadrant, 001 sec. 3.3) and running on changes nothing.
 :attr:`ZoneResult.extended` marks the cells that ran on to ``t_cap``. With ``out_dir``
-their sweep is kept in ``out_dir/extended/`` (resumable like the main folder; its list is
-padded with copies of its last cell to a power of two >= 256, so that the few sizes share
-their compilations) and
+their sweep is kept in ``out_dir/extended/`` (resumable like the main folder) and
 ``out_dir/zones.csv`` lists every cell's zone (columns ``T1,T2,T3,zone,t_sep,horizon``,
 ``horizon`` = ``t_end`` or ``t_cap`` [s]). ``t_cap=None`` (or ``t_cap <= t_end``) runs
 nothing beyond ``t_end``: those cells are then ``unresolved`` at ``t_end``.
@@ -243,38 +241,23 @@ def _counts(zone) -> dict:
 # -- the engine --------------------------------------------------------------------------
 
 
-def _bucket(n: int, pow2: bool = False) -> int:
-    """Batch size padded to a multiple of 256 (one compiled lane loop for short lists) or,
-    ``pow2``, to a power of two >= 256 (the cells that run on to ``t_cap``: their number
-    changes with the grid, and each padded size is a compilation of its own)."""
-    if pow2:
-        return max(256, 1 << (n - 1).bit_length())
-    return max(256, -(-n // 256) * 256)
-
-
 def _engine(craft, omega0, torques, *, t_end, out_dir=None, resume=True, progress=False,
-            dtype=None, tol=None, settings=None, max_steps=None, pow2=False) -> dict:
+            dtype=None, tol=None, settings=None, max_steps=None) -> dict:
     """The one adapter to the batch engine :func:`flatspin_jax.batch.sweep.run_sweep`.
 
-    Without ``out_dir`` a list is padded (copies of its last torque) to a multiple of 256
-    cells so that short point lists share one compilation; with ``out_dir`` the torques go
-    as they are, so the folder's chunk files, ``results.csv`` and ``settings.json`` hold
-    exactly these cells and a rerun resumes. ``pow2`` (the cells that run on to
-    ``t_cap``) pads to a power of two (:func:`_bucket`) with or without a folder. Returns
-    numpy arrays motion, t_sep, n_steps, ok and the seconds compile_s, elapsed_s of the
-    call."""
+    The torques go as they are (the engine pads each batch to its size bucket itself, so
+    short lists share one compilation), and with ``out_dir`` the folder's chunk files,
+    ``results.csv`` and ``settings.json`` hold exactly these cells and a rerun resumes.
+    Returns numpy arrays motion, t_sep, n_steps, ok and the seconds compile_s, elapsed_s
+    of the call."""
     from .sweep import run_sweep
 
     torques = np.asarray(torques, dtype=np.float64)
-    n = torques.shape[0]
-    rows = torques
-    if (out_dir is None or pow2) and n != _bucket(n, pow2):
-        rows = np.concatenate([torques, np.repeat(torques[-1:], _bucket(n, pow2) - n, axis=0)])
     kw = {} if max_steps is None else {"max_steps": max_steps}
-    r = run_sweep(craft, omega0, rows, t_end=t_end, out_dir=out_dir, resume=resume,
+    r = run_sweep(craft, omega0, torques, t_end=t_end, out_dir=out_dir, resume=resume,
                   progress=progress, dtype=dtype, tol=tol, settings=settings, **kw)
-    return dict(motion=np.asarray(r.motion)[:n], t_sep=np.asarray(r.t_sep)[:n],
-                n_steps=np.asarray(r.n_steps)[:n], ok=np.asarray(r.ok)[:n],
+    return dict(motion=np.asarray(r.motion), t_sep=np.asarray(r.t_sep),
+                n_steps=np.asarray(r.n_steps), ok=np.asarray(r.ok),
                 compile_s=float(r.compile_s), elapsed_s=float(r.elapsed_s))
 
 
@@ -394,7 +377,7 @@ def classify_points(craft: Spacecraft, omega0, torques, *, t_end: float = 200.0,
         e = _engine(craft, omega0, T[idx], t_end=cap, out_dir=sub, resume=resume,
                     progress=progress, dtype=dtype, tol=tol,
                     settings={"extends": settings or {}, "map_t_end": float(t_end)},
-                    max_steps=max_steps, pow2=True)
+                    max_steps=max_steps)
         for k in ("motion", "t_sep", "n_steps", "ok"):
             r[k] = r[k].copy()
             r[k][idx] = e[k]
@@ -622,22 +605,18 @@ def write_residual_csv(path, r: ResidualResult):
 def _residual_pass(craft, omega0, T, *, t_end, residual_cap, rtol, atol, dtype, tol,
                    max_steps):
     """One residual_batch pass over the rows of ``T`` (N, 3) [N m] with the classes of
-    ``t_end`` (crossing_by = t_end), padded with copies of its last row to a multiple of
-    256 rows (:func:`_bucket`: nearby sizes share a compilation). Returns (dict of numpy
-    arrays of the N rows, seconds)."""
+    ``t_end`` (crossing_by = t_end; the engine pads the batch to its size bucket, so
+    nearby sizes share a compilation). Returns (dict of numpy arrays of the N rows,
+    seconds)."""
     import time
 
     from .taylor import residual_batch
 
-    n = T.shape[0]
-    rows = T
-    if n != _bucket(n):
-        rows = np.concatenate([T, np.repeat(T[-1:], _bucket(n) - n, axis=0)])
     kw = {} if max_steps is None else {"max_steps": int(max_steps)}
     t0 = time.perf_counter()
-    r = residual_batch(craft, omega0, rows, t_end=t_end, t_cap=residual_cap, rtol=rtol,
+    r = residual_batch(craft, omega0, T, t_end=t_end, t_cap=residual_cap, rtol=rtol,
                        atol=atol, crossing_by=t_end, dtype=dtype, tol=tol, **kw)
-    out = {f: np.asarray(getattr(r, f))[:n] for f in _RESIDUAL_FIELDS}
+    out = {f: np.asarray(getattr(r, f)) for f in _RESIDUAL_FIELDS}
     return out, time.perf_counter() - t0
 
 
