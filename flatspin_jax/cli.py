@@ -34,6 +34,7 @@ folder to clear it. The library itself changes no JAX setting; only this command
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -399,11 +400,18 @@ def cache_dir() -> str:
     return os.path.join(base, "flatspin_jax")
 
 
+#: The folder of the exported programs (app/aot.py): the cache folder while the cache is
+#: on (set by :func:`_setup_jax`), else None.
+_EXPORT_DIR: str | None = None
+
+
 def _setup_jax(use_cache: bool = True):
     # The CLI owns its process, so it may choose the precision (float64 to match the
     # papers) and keep compiled programs on disk: most of a run's time is compilation.
     import jax
 
+    global _EXPORT_DIR
+    _EXPORT_DIR = None
     jax.config.update("jax_enable_x64", True)
     if use_cache and os.environ.get("FLATSPIN_NO_CACHE", "") not in ("1", "true", "yes"):
         try:
@@ -411,6 +419,7 @@ def _setup_jax(use_cache: bool = True):
             os.makedirs(path, exist_ok=True)
         except OSError:  # a read-only home: run without the cache
             return
+        _EXPORT_DIR = path
         jax.config.update("jax_compilation_cache_dir", path)
         # Cache every entry: the small ones (jitted helpers, a few ms each to compile)
         # add up over a run, and loading them is faster than compiling them again.
@@ -563,24 +572,60 @@ def _options_for(t_end: float):
     return SolverOptions(max_steps=steps)
 
 
-def simulate_report(craft, omega0, torque, t_end: float):
-    """Run one recovery; return (json payload, metrics, trajectory)."""
-    import jax
+#: Rates per trajectory drawn by :func:`_plot` (samples over [0, t_end]).
+PLOT_SAMPLES = 6000
 
-    from .recovery.classify import motion_name
-    from .recovery.events import metrics_from_trajectory
-    from .recovery.simulate import simulate
+
+def _simulate_program(t_end: float, samples: int):
+    """The solve, its metrics and class (and ``samples`` rates over [0, t_end]) as one
+    function of (inertia, omega0, torque) arrays: one exported program (app/aot.py)."""
+    options = _options_for(t_end)
+
+    def run(inertia, omega0, torque):
+        import jax
+        import jax.numpy as jnp
+
+        from .physics.body import Spacecraft
+        from .recovery.classify import motion_code
+        from .recovery.events import metrics_from_trajectory
+        from .recovery.simulate import simulate
+
+        craft = Spacecraft(inertia[0], inertia[1], inertia[2])
+        traj = simulate(craft, omega0, torque, t_end=t_end, options=options)
+        m = metrics_from_trajectory(craft, traj)
+        out = {"metrics": {f.name: getattr(m, f.name) for f in dataclasses.fields(m)},
+               "code": motion_code(m), "ok": traj.ok}
+        if samples:
+            ts = jnp.linspace(0.0, t_end, samples)
+            out["curve"] = (ts, jax.vmap(traj.evaluate)(ts))
+        return out
+
+    return run
+
+
+def simulate_report(craft, omega0, torque, t_end: float, *, samples: int = 0):
+    """Run one recovery; return (json payload, metrics, curve): curve = (times [s], rates
+    [rad/s]) at ``samples`` uniform times over [0, t_end] (None for ``samples`` = 0)."""
+    import numpy as np
+
+    from .app.aot import exported_call
+    from .recovery.classify import MOTION_NAMES
+    from .recovery.events import RecoveryMetrics
 
     t0 = time.perf_counter()
-    traj = simulate(craft, omega0, torque, t_end=t_end, options=_options_for(t_end))
-    m = jax.block_until_ready(metrics_from_trajectory(craft, traj))
+    args = (np.asarray([craft.A, craft.B, craft.C], float), np.asarray(omega0, float),
+            np.asarray(torque, float))
+    name = f"simulate-t{float(t_end)!r}-s{int(samples)}"
+    out = exported_call(name, _simulate_program(float(t_end), int(samples)), args,
+                        _EXPORT_DIR)
+    m = RecoveryMetrics(**{k: np.asarray(v) for k, v in out["metrics"].items()})
     elapsed = time.perf_counter() - t0
-    if not bool(traj.ok):
+    if not bool(out["ok"]):
         raise RuntimeError(
             f"integration failed before t_end = {t_end:g} s ({int(m.n_steps)} steps); "
             "try a shorter --t-end"
         )
-    payload = {"motion": motion_name(m)}
+    payload = {"motion": MOTION_NAMES[int(out["code"])]}
     payload.update({k: _num(getattr(m, k)) for k in _EVENT_KEYS})
     payload.update({
         "t_second_min_w1": _num(m.t_second_min_w1),
@@ -593,7 +638,8 @@ def simulate_report(craft, omega0, torque, t_end: float):
         "n_steps": int(m.n_steps),
         "elapsed_s": round(elapsed, 3),
     })
-    return payload, m, traj
+    curve = None if not samples else tuple(np.asarray(v) for v in out["curve"])
+    return payload, m, curve
 
 
 def _fmt(x, unit, fmt="{:.3f}"):
@@ -625,16 +671,14 @@ def _simulate_lines(p: dict, label: str) -> list[str]:
     ]
 
 
-def _plot(traj, craft, p: dict, path: str, title: str):
-    import jax
-    import jax.numpy as jnp
+def _plot(curve, craft, p: dict, path: str, title: str):
+    """Draw a recovery from its ``curve`` (times [s], rates [rad/s]: simulate_report's)."""
     import numpy as np
 
     from .app.plots import plot_recovery
     from .physics.body import delta_E_max
 
-    ts = jnp.linspace(0.0, p["t_end"], 6000)
-    ys = jax.vmap(traj.evaluate)(ts)
+    ts, ys = curve
     dE = delta_E_max(craft, ys)
     fig = plot_recovery(np.asarray(ts), np.asarray(ys), np.asarray(dE), p, title=title,
                         path=path, dE_max_final=p["dE_max_final"], t_s=p["t_s"],
@@ -665,9 +709,10 @@ def cmd_simulate(args) -> int:
                        lambda i: "--torque ({:g}, {:g}, {:g}) N m".format(*map(float, torque)),
                        resolve=True)
     check_out_file("--plot", args.plot)
-    p, m, traj = simulate_report(craft, omega0, torque, args.t_end)
+    p, m, curve = simulate_report(craft, omega0, torque, args.t_end,
+                                  samples=PLOT_SAMPLES if args.plot else 0)
     if args.plot:
-        _plot(traj, craft, p, args.plot, "Recovery under T = ({:g}, {:g}, {:g}) N m".format(
+        _plot(curve, craft, p, args.plot, "Recovery under T = ({:g}, {:g}, {:g}) N m".format(
             *p["torque"]))
         p["plot"] = args.plot
     lines = _simulate_lines(p, label)
@@ -744,9 +789,9 @@ def cmd_optimize(args) -> int:
     if args.plot and args.objective != "pareto":
         import jax.numpy as jnp
 
-        p, _, traj = simulate_report(craft, omega0, jnp.asarray(payload["torque"]),
-                                     DEFAULT_T_END)
-        _plot(traj, craft, p, args.plot, "Optimum ({}): T = ({:.3f}, {:.3f}, {:.3f}) N m".format(
+        p, _, curve = simulate_report(craft, omega0, jnp.asarray(payload["torque"]),
+                                      DEFAULT_T_END, samples=PLOT_SAMPLES)
+        _plot(curve, craft, p, args.plot, "Optimum ({}): T = ({:.3f}, {:.3f}, {:.3f}) N m".format(
             args.objective, *payload["torque"]))
     if args.plot:
         payload["plot"] = args.plot
@@ -890,9 +935,10 @@ def cmd_demo(args) -> int:
     ]
     for name, T in cases:
         torque = _torque_arg(T)
-        p, m, traj = simulate_report(craft, omega0, torque, DEFAULT_T_END)
+        p, m, curve = simulate_report(craft, omega0, torque, DEFAULT_T_END,
+                                      samples=PLOT_SAMPLES)
         path = os.path.join(args.out, f"recovery_{name}.png")
-        _plot(traj, craft, p, path, "Recovery under T = ({:.4g}, {:.4g}, {:.4g}) N m".format(*T))
+        _plot(curve, craft, p, path, "Recovery under T = ({:.4g}, {:.4g}, {:.4g}) N m".format(*T))
         p["plot"] = path
         runs[name] = p
         lines += _simulate_lines(p, label) + [f"  figure             {path}", ""]
