@@ -184,6 +184,30 @@ def test_invalid_inputs():
         residual_batch(CRAFT, OMEGA0, T, rtol=0.0)
 
 
+def test_a_few_hundred_random_torques_against_evaluate_converged():
+    # 256 random torques, both engines with the cap 400 s (the diffrax path's long
+    # horizons are what makes the 3200 s version below slow): where both converge, each
+    # within its bound of the limit (their difference within the sum of the bounds); at
+    # the same horizon the same window of the same trajectory, hence the same value to
+    # the integrators' errors (see test_agrees_with_the_diffrax_path: 1e-6 relative)
+    T = random_torques(256, 5)
+    r = residual_batch(CRAFT, OMEGA0, T, t_cap=400.0)
+    d = evaluate_converged(CRAFT, OMEGA0, T, t_cap=400.0)
+    both = np.asarray(d.evaluation.metrics.recovered) & r.recovered
+    assert both.sum() >= 200
+    assert np.array_equal(r.motion[both], np.asarray(d.evaluation.code)[both])
+    conv = both & r.converged & np.asarray(d.converged)
+    assert conv.sum() >= 150
+    err = np.abs(r.dE_max_final - d.dE_max_final)
+    assert np.all(err[conv] <= r.dE_max_final_bound[conv] + d.dE_max_final_bound[conv])
+    err_ts = np.abs(r.t_s - d.t_s)
+    assert np.all(err_ts[conv] <= r.t_s_bound[conv] + d.t_s_bound[conv] + 1e-6)
+    same = both & (r.t_end_used == d.t_end_used)
+    assert same.sum() >= 200
+    np.testing.assert_allclose(r.dE_max_final[same], d.dE_max_final[same], rtol=1e-6)
+    np.testing.assert_allclose(r.t_s[same], d.t_s[same], rtol=0, atol=1e-5)
+
+
 @pytest.mark.slow
 def test_random_torques_against_evaluate_converged():
     # a few hundred random torques, both engines with the default cap of 3200 s: where both
