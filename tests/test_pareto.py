@@ -78,9 +78,9 @@ def test_optima_match_brute_force_scan(result, brute, which):
         a_scan, v_scan = brute[which, mag]
         assert abs(alphas[k] - a_scan) <= 0.25, (mag, alphas[k], a_scan)
         assert values[k] == pytest.approx(v_scan, rel=0.01)
-        # The search also requires a positive smooth margin (polar_metrics), so at a
-        # fast/slow boundary (13.5 N m) it may stop up to ~0.15 deg before the last point
-        # the classify rule alone calls fast: hence 1 %, not "never worse".
+        # The fast intervals' ends are bisected to boundary_tol_deg and backed off by it,
+        # so at a fast/slow boundary (13.5 N m) the search may stop up to 0.02 deg before
+        # the last point the scan calls fast: hence 1 %, not "never worse".
 
 
 def test_paper_point_at_16_nm(result):

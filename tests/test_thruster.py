@@ -38,8 +38,8 @@ def thruster():
 
 @pytest.fixture(scope="module")
 def result(paper_craft, w0, thruster):
-    return thruster_search(paper_craft, w0, thruster, n_grid=7, n_starts=1, max_steps=80,
-                           tol_deg=1e-2)
+    # the defaults' grid (31 x 31 on the Taylor engine) and step sizes, one start
+    return thruster_search(paper_craft, w0, thruster, n_starts=1, max_steps=80, tol_deg=1e-2)
 
 
 def _numpy_torque(thruster, tilt_deg):

@@ -16,10 +16,11 @@ Steps (each reported, each with its figure or table):
 5. the largest normalised sensitivities (sensitivity.py);
 6. the Pareto front |T| vs dE_max(inf) and t_sep (design.pareto) with this thruster marked.
 
-Figures go to the output folder; :func:`run_design` returns a JSON-ready dict. Every
-batch of recoveries goes through the one evaluator (recovery.evaluate), so the job
-compiles each kind of solve once; results pass from step to step instead of being solved
-again.
+Figures go to the output folder; :func:`run_design` returns a JSON-ready dict. The
+grids, bisections and samples of every step run on the Taylor batch engine
+(batch.grid, batch.taylor), the gradient searches and the answers' margins on the
+diffrax evaluator (recovery.evaluate), so the job compiles each kind of solve once per
+batch-size bucket; results pass from step to step instead of being solved again.
 """
 
 from __future__ import annotations
@@ -316,7 +317,7 @@ def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
     samples).
 
     The search is the package's one robust search, :func:`design.robust.robust_thruster`
-    (a coarse grid over the cone judged in one evaluator batch, then a compass search
+    (a coarse grid over the cone judged in one engine batch, then a compass search
     from its best point; derivative-free, see :func:`design.robust.robust_compass`).
     """
     import jax.numpy as jnp

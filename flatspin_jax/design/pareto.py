@@ -13,15 +13,19 @@ to be minimised (:func:`non_dominated`).
 
 Method (:func:`pareto_front`):
 
-1. *Fast set.* One batch of the evaluator classifies an ``n_alpha`` grid of directions at every
-   magnitude; the fast set of each magnitude is a union of grid intervals, whose ends are
-   then refined by bisection on the classification between the last fast and the first
-   non-fast grid point (all ends of all magnitudes in one batch per bisection step) to
-   ``boundary_tol_deg`` (fast: classify.py's motion code). A magnitude without a fast
-   grid direction is flagged (``feasible`` False) and left out of the fronts.
+1. *Fast set.* One batch of the Taylor engine (:func:`polar_metrics`) classifies an
+   ``n_alpha`` grid of directions at every magnitude; the fast set of each magnitude is a
+   union of grid intervals, whose ends are then refined by bisection on the classification
+   between the last fast and the first non-fast grid point (all ends of all magnitudes in
+   one engine batch per bisection step) to ``boundary_tol_deg`` (fast: classify.py's
+   motion code). A magnitude without a fast grid direction is flagged (``feasible``
+   False) and left out of the fronts.
 2. *Starts.* In every fast interval, the grid's local minima of the objective (at most
    ``max_starts`` per magnitude, best first): dE_max(inf) is multimodal in alpha (its
-   Fresnel-like oscillation, 001 sec. 5: at 24 N m local minima near -69 and -76 deg).
+   Fresnel-like oscillation, 001 sec. 5: at 24 N m local minima near -69 and -76 deg),
+   each refined on two local engine grids (+-1 grid spacing at a tenth of it, then +-a
+   tenth at a hundredth, clipped to its interval; all lanes in one batch per level), so
+   that a start lies within ~0.01 deg of its local optimum.
 3. *Search.* All starts of all magnitudes and of both objectives are the lanes of ONE
    batched projected-Adam run (``adam.py``) on the residual search's loss
    (:func:`~.residual.polar_loss`, forward-mode gradient), so the residual search and the
@@ -32,9 +36,14 @@ Method (:func:`pareto_front`):
    (so the answer is never worse than the grid).
 
 Convergence: the run has converged when every lane moves less than ``tol_deg`` in one step
-within ``max_steps`` (measured: 43-45 steps at the defaults); lanes at a box end (optimum
-on the fast boundary) converge by the
-projection. The accuracy of an interval end is 2 ``boundary_tol_deg`` (0.02 deg).
+within ``max_steps``; lanes at a box end (optimum on the fast boundary) converge by the
+projection. From the refined starts Adam needs only a small first step: 0.02 deg
+decaying by 0.85 a step moves a lane up to 0.13 deg (ten times the starts' distance to
+their optimum) and falls below ``tol_deg`` within 9 steps (measured on the paper craft's
+default front, max_starts=1: 5 steps and 4.7 s warm, against 27 steps and 19 s from the
+grid points with a first step of 0.5 deg; the front's dE_max(inf) the same to 1e-4 N m or
+lower, the grid-started run having stopped up to 0.03 deg short). The accuracy of an
+interval end is 2 ``boundary_tol_deg`` (0.02 deg).
 """
 
 from __future__ import annotations
@@ -45,10 +54,10 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ..batch.grid import grid_evaluation
 from ..physics.body import Spacecraft
 from ..physics.torque import polar_torque
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES
-from ..recovery.evaluate import evaluate
 from .adam import AdamOptions, clip_to_box, projected_adam
 from .residual import polar_data, polar_loss, polar_torques, runs
 
@@ -63,9 +72,11 @@ def polar_metrics(inertia, omega0, magnitude, alpha_deg, *, t_end=200.0):
     Each argument broadcasts to a common batch: ``inertia`` (..., 3) [kg m^2] (A, B, C),
     ``omega0`` (..., 3) [rad/s], ``magnitude`` [N m] and ``alpha_deg`` [deg] of the
     equatorial torque T = |T| (cos alpha, sin alpha, 0). Returns numpy arrays of the batch
-    shape, from the one batch evaluator (:func:`~flatspin_jax.recovery.evaluate.evaluate`).
+    shape (NaN where there is no crossing), from the Taylor engine at the fixed horizon
+    ``t_end`` [s] (:func:`~flatspin_jax.batch.grid.grid_evaluation`: the evaluator's
+    numbers, ~10x faster; the Adam loss stays on the differentiable diffrax solve).
     """
-    ev = evaluate(inertia, omega0, polar_torques(magnitude, alpha_deg), t_end=t_end)
+    ev = grid_evaluation(inertia, omega0, polar_torques(magnitude, alpha_deg), t_end=t_end)
     return ev.dE_max_final, ev.t_sep, ev.code
 
 
@@ -124,6 +135,40 @@ def _local_minima_starts(values, boxes, max_starts):
                 cand.append((float(seg[j]), i0 + j, k))
     cand.sort()
     return [(i, k) for _, i, k in cand[:max_starts]]
+
+
+def _refine_lanes(metrics, magnitude, x0, lo, hi, objective, half_width, *, k: int = 21,
+                  levels: int = 2):
+    """Local engine grids around the lanes' starts: each level k directions over
+    +-``half_width`` [deg] about each start, clipped to its box [lo, hi], all lanes in one
+    batch of ``metrics(magnitude, alpha) -> (dE, t_sep, code)``; a start moves to its best
+    fast value of its ``objective`` (0: dE_max(inf), 1: t_sep) and the next level spans
+    one spacing of this one. Returns (x (n,), value (n,) inf where nothing fast was found
+    and the start is unchanged, dE, t_sep, code at x)."""
+    x = np.asarray(x0, float).copy()
+    mag, lo, hi = (np.asarray(v, float) for v in (magnitude, lo, hi))
+    obj = np.asarray(objective)
+    n = len(x)
+    best = np.full(n, np.inf)
+    at = [np.full(n, np.nan), np.full(n, np.nan), np.full(n, -1)]
+    rows = np.arange(n)
+    h = float(half_width)
+    for _ in range(levels):
+        off = h * np.linspace(-1.0, 1.0, k)
+        off[k // 2] = 0.0  # the start itself
+        cand = np.clip(x[:, None] + off[None, :], lo[:, None], hi[:, None])
+        dE, t, code = metrics(mag[:, None], cand)
+        v = np.where(obj[:, None] == 0, dE, t)
+        v = np.where((code == FAST_RECOVERY) & np.isfinite(v), v, np.inf)
+        j = np.argmin(v, axis=1)
+        vj = v[rows, j]
+        better = vj < best
+        x = np.where(better, cand[rows, j], x)
+        best = np.where(better, vj, best)
+        for q, arr in enumerate((dE, t, code)):
+            at[q] = np.where(better, arr[rows, j], at[q])
+        h = 2 * h / (k - 1)
+    return x, best, *at
 
 
 def non_dominated(cost, objective) -> np.ndarray:
@@ -217,7 +262,7 @@ def pareto_front(
     n_alpha: int = 46,
     alpha_range_deg: tuple[float, float] = (-90.0, 0.0),
     max_starts: int = 3,
-    learning_rate: float = 0.5,
+    learning_rate: float = 0.02,
     decay: float = 0.85,
     max_steps: int = 60,
     tol_deg: float = 5e-3,
@@ -295,6 +340,17 @@ def pareto_front(
                 owner.append(k)
     converged, steps = True, 0
     if x0:
+        # Starts refined on local engine grids (+-1 grid spacing at 1/10 of it, then
+        # +-1/10 at 1/100): within ~0.01 deg of their optimum, so Adam starts with a
+        # small step (``learning_rate``) and converges in a few steps.
+        xr, vr, dr, tr, cr = _refine_lanes(metrics, lane_mag, np.asarray(x0)[:, 0],
+                                           np.asarray(lane_lo)[:, 0],
+                                           np.asarray(lane_hi)[:, 0], lane_obj,
+                                           grid[1] - grid[0])
+        for lane, (o, k) in enumerate(zip(lane_obj, owner, strict=True)):
+            if vr[lane] < best[o, k][0]:
+                best[o, k] = (vr[lane], xr[lane], dr[lane], tr[lane], cr[lane])
+        x0 = xr[:, None]
         f = jnp.result_type(float)
         lanes = {"magnitude": jnp.asarray(lane_mag, f), "lo": jnp.asarray(lane_lo, f),
                  "hi": jnp.asarray(lane_hi, f), "objective": jnp.asarray(lane_obj, f)}

@@ -15,7 +15,9 @@ for any parameter vector x and torque map T = ``torque_of(x)``.
 The one robust search is :func:`robust_compass`: K searches side by side, each first
 maximising the fraction of its required conditions with a fast recovery, then minimising
 its objective, by a derivative-free compass search whose candidates of every round are
-judged in one batch of the evaluator (:mod:`flatspin_jax.recovery.evaluate`). Two
+judged in one batch of the Taylor engine (:func:`flatspin_jax.batch.grid.grid_evaluation`:
+the diffrax evaluator's classes and dE_max(inf) on the same horizon, ~10x faster; the
+search needs no gradient). Two
 parameterisations use it: :func:`robust_thruster` (the thruster tilt in the mounting
 cone: the design job's robust tilt) and :func:`robust_search` (the equatorial direction
 alpha [deg] of T = |T| (cos alpha, sin alpha, 0), 001 Table 2 convention, alpha < 0
@@ -32,11 +34,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..batch.grid import grid_evaluation
 from ..physics.body import Spacecraft, h_squared
 from ..physics.states import nutated_state
 from ..physics.units import rpm_to_rad_s
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, motion_code
-from ..recovery.evaluate import as_inertia, evaluate
+from ..recovery.evaluate import as_inertia
 from ..recovery.events import recovery_metrics
 from .residual import polar_torques, runs
 
@@ -147,8 +150,7 @@ def robust_objective(samples: UncertaintySamples, torque_of: Callable, x, *,
     gradient search wrap it with :func:`~.pareto.forward_grad` and pass
     ``options=FORWARD`` (forward mode through the solve). The objective is NaN if a
     sample does not recover (no dE_max(inf)); feasibility (``fast_all``, classify.py's
-    rule alone, without the margin check of :func:`~.pareto.polar_metrics`) is the
-    caller's constraint (a projection, a penalty).
+    rule) is the caller's constraint (a projection, a penalty).
     """
     if mode not in _MODES:
         raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
@@ -244,11 +246,11 @@ def judge(conditions, torques, weights, required, worst):
     """Score the torques (N, 3) [N m] under ``conditions`` = (inertia (c, 3) [kg m^2],
     omega0 (c, 3) [rad/s], t_end [s]) for K searches at once: ``weights`` (K, c),
     ``required`` (K, c) bool, ``worst`` (K,) bool. Returns (fraction (K, N), objective
-    (K, N), the :class:`~flatspin_jax.recovery.evaluate.Evaluation` (c, N)); one call of
-    the batch evaluator."""
+    (K, N), the :class:`~flatspin_jax.batch.grid.GridEvaluation` (c, N)); one call of
+    the Taylor engine (all conditions x torques in one batch)."""
     inertia, omega0, t_end = conditions
-    ev = evaluate(inertia[:, None, :], omega0[:, None, :], np.asarray(torques)[None],
-                  t_end=t_end)
+    ev = grid_evaluation(inertia[:, None, :], omega0[:, None, :], np.asarray(torques)[None],
+                         t_end=t_end)
     dE, fast = ev.dE_max_final, ev.fast
     w = np.asarray(weights, float)[:, :, None]
     req = np.asarray(required, bool)[:, :, None]
@@ -270,7 +272,7 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
     of dE_max(inf) [N m] over the conditions), by a compass search from ``starts`` (K, p):
     the 2p axis neighbours (and, for p = 2, the 4 diagonals) at ``step`` [x units],
     feasible improvements only, the step halved when none improves, down to ``min_step``.
-    All candidates of all searches are judged in one evaluator batch per round.
+    All candidates of all searches are judged in one engine batch per round (:func:`judge`).
     ``torque_of(xs (N, p)) -> (N, 3)`` [N m] and ``project(xs) -> xs`` (the feasible set:
     a box, a cone) act on numpy rows.
 
@@ -437,8 +439,9 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples: UncertaintySam
     tilt judged under the same samples. :func:`robust_compass` started at the better of
     the best point of an ``n_grid`` x ``n_grid`` grid over the cone and the recommended
     tilt. Returns {"recommended": RobustPoint, "robust": RobustPoint or None,
-    "best_fraction", "nominal": Evaluation of the robust tilt at the nominal craft}; the
-    points' ``dE`` / ``fast`` / ``code`` are per sample.
+    "best_fraction", "nominal": :class:`~flatspin_jax.batch.grid.GridEvaluation` of the
+    robust tilt at the nominal craft}; the points' ``dE`` / ``fast`` / ``code`` are per
+    sample.
     """
     from ..physics.torque import project_to_cone
     from .thruster import Placement, cone_deg, cone_grid, placement_torques
@@ -473,6 +476,6 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples: UncertaintySam
     start = grid[int(np.argmin(np.where(ok, obj[0], np.inf)))]
     (pt,) = robust_compass(cond, torque_of, project, start[None], weights, required, worst,
                            step=step_deg, min_step=tol_deg)
-    nominal = evaluate(craft, omega0, torque_of(pt.x[None]), t_end=t_end).take(0)
+    nominal = grid_evaluation(craft, omega0, torque_of(pt.x[None]), t_end=t_end).take(0)
     return {"recommended": rec_pt, "robust": pt, "best_fraction": max(best_frac, pt.fraction),
             "nominal": nominal}

@@ -30,13 +30,24 @@ paper craft the constraint is inactive at the optimum (the least residual lies w
 the fast zone, as in 001 Table 2), where the penalty is identically zero.
 
 Method: an ``n_grid`` x ``n_grid`` grid over the cone (points outside dropped) classified
-and evaluated by the one batch evaluator; projected Adam (``adam.py``, all starts in one jitted
-batch, tilt in deg, face offsets rescaled so that the face spans the same numeric range as
-the cone) from the ``n_starts`` best fast grid points, picked greedily with the grid
-neighbours of every chosen point excluded so the starts spread over different basins.
-Convergence: every start moves less than ``tol_deg`` in one step (max norm), or
-``max_steps``. The answer is the best *fast* end point of the refined starts, or the best
-fast grid point if none is better: never worse than the grid, always a fast recovery.
+and evaluated on the Taylor engine (:func:`grid_placements`, ~10x faster than the
+diffrax evaluator: 31 x 31 directions cost about what 11 x 11 did); the ``n_starts`` best
+fast grid points, picked greedily with the points within 1.5 x max(grid spacing, c/5) of
+every chosen one excluded so the starts spread over different basins, each refined on two
+local engine grids (:func:`refine_starts`: to ~0.04 deg of its local optimum); projected
+Adam (``adam.py``, all starts in one jitted batch, tilt in deg, face offsets rescaled so
+that the face spans the same numeric range as the cone) from them. Convergence: every
+start moves less than ``tol_deg`` in one step (max norm), or ``max_steps``. The answer is
+the best *fast* end point, or the best fast (refined) grid point if none is better: never
+worse than the grid, always a fast recovery; its ``fast_margin`` and events come from the
+diffrax evaluator (:func:`evaluate_placements`).
+
+Step sizes: from a refined start Adam needs only a small first step, ``learning_rate`` =
+0.03 deg decaying by 0.93 a step (a lane moves up to 0.43 deg, ten times the start's
+distance to its optimum). Measured on the design job's search (paper craft, 5 rpm, the
+default thruster, 4 starts, ``tol_deg`` 0.01; warm, shared 2-core machine): 17 steps and
+2.3 s, against 58 steps and 5.7 s from an 11 x 11 diffrax grid with a first step of 1 deg
+decaying by 0.96; the same optimum (tilt -5.80, +0.00 deg, dE_max(inf) 1.1251 N m).
 """
 
 from __future__ import annotations
@@ -49,6 +60,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..batch.grid import GridEvaluation, grid_evaluation
 from ..physics.body import Spacecraft
 from ..physics.torque import Face, Thruster, project_to_cone
 from ..recovery.classify import MOTION_NAMES
@@ -70,7 +82,8 @@ class ThrusterResult(NamedTuple):
     direction, ``position`` the thruster position (on ``face`` when searched, ``uv_m`` its
     in-plane offset, else None); ``converged``/``steps`` of the Adam run; ``starts_deg`` /
     ``finals_deg`` / ``finals_dE`` the refined starts (tilts) and their end points (dE NaN
-    when an end point is not a fast recovery); ``grid_best_dE`` the best fast grid value;
+    when an end point is not a fast recovery); ``grid_best_dE`` the best fast value of the
+    engine grids (the cone grid and the starts' local grids);
     ``evaluation`` the :class:`~flatspin_jax.recovery.evaluate.Evaluation` of the answer
     (its metrics and events: no need to solve it again).
     """
@@ -221,9 +234,53 @@ def placement_torques(placement: Placement, xs) -> np.ndarray:
 def evaluate_placements(craft, omega0, placement: Placement, xs, t_end, *,
                         margins: bool = False) -> Evaluation:
     """Metrics, class (and margins) at the search vectors xs (N, p) (the one evaluator,
-    :func:`~flatspin_jax.recovery.evaluate.evaluate`)."""
+    :func:`~flatspin_jax.recovery.evaluate.evaluate`): the search's answer, whose
+    ``fast_margin`` and events the result reports."""
     return evaluate(craft, omega0, placement_torques(placement, xs), t_end=t_end,
                     margins=margins)
+
+
+def grid_placements(craft, omega0, placement: Placement, xs, t_end) -> GridEvaluation:
+    """Class, t_sep and dE_max(inf) at the search vectors xs (N, p) on the Taylor engine
+    (:func:`~flatspin_jax.batch.grid.grid_evaluation`: the grids, ~10x faster than the
+    evaluator and not differentiable)."""
+    return grid_evaluation(craft, omega0, placement_torques(placement, xs), t_end=t_end)
+
+
+def refine_starts(craft, omega0, placement: Placement, x0, half_width, t_end, *,
+                  k: int = 11, levels: int = 2):
+    """Local engine grids around the starts x0 (n, p): each level a k x k grid of tilts
+    over +-``half_width`` [deg] about each start (the face offset kept), inside the cone,
+    all starts in one batch of :func:`grid_placements`; a start moves to its least fast
+    dE_max(inf) [N m] and the next level spans one spacing of this one. Returns (x (n, p),
+    dE (n,), inf where no fast point was found: the start is then unchanged).
+
+    Why: a start within a few hundredths of a degree of its local optimum lets projected
+    Adam begin with a small step and converge in a few steps (the engine grids cost
+    ~0.2 s a level for four starts, an Adam step of four lanes about as much)."""
+    x = np.array(x0, dtype=float)
+    n = len(x)
+    best = np.full(n, np.inf)
+    cone = float(placement.cone)
+    h = float(half_width)
+    for _ in range(levels):
+        off = h * np.linspace(-1.0, 1.0, k)
+        off[k // 2] = 0.0  # the start itself, exactly: a tilt b = 0 (a symmetric optimum) stays 0
+        oa, ob = np.meshgrid(off, off, indexing="ij")
+        cand = np.repeat(x[:, None, :], k * k, axis=1)
+        cand[:, :, 0] += oa.ravel()
+        cand[:, :, 1] += ob.ravel()
+        inside = np.hypot(cand[..., 0], cand[..., 1]) <= cone * (1 + 1e-12)
+        ev = grid_placements(craft, omega0, placement, cand.reshape(n * k * k, -1), t_end)
+        v = np.where(ev.fast & np.isfinite(ev.dE_max_final), ev.dE_max_final, np.inf)
+        v = np.where(inside, v.reshape(n, k * k), np.inf)
+        j = np.argmin(v, axis=1)
+        vj = v[np.arange(n), j]
+        better = vj < best
+        x[better] = cand[np.arange(n), j][better]
+        best = np.where(better, vj, best)
+        h = 2 * h / (k - 1)
+    return x, best
 
 
 @forward_grad
@@ -249,11 +306,12 @@ def project_placement(x, lane, data):
 def cone_landscape(craft: Spacecraft, omega0, thruster: Thruster, *, n: int = 21,
                    t_end: float = 200.0) -> dict:
     """dE_max(inf) [N m] and the motion class over an n x n grid of tilts (a, b) [deg] in
-    [-c, c]^2 (c the cone half-angle), for the figure (:func:`plots.plot_cone_landscape`).
+    [-c, c]^2 (c the cone half-angle), for the figure (:func:`plots.plot_cone_landscape`),
+    on the Taylor engine (:func:`~flatspin_jax.batch.grid.grid_evaluation`).
 
     Returns tilt_a_deg (n,), tilt_b_deg (n,), and (n, n) arrays indexed [i, j] at
     (tilt_a_deg[i], tilt_b_deg[j]): dE_max_final [N m] (NaN outside the cone or without a
-    recovery), motion (classify codes, -1 outside the cone), fast_margin [rad/s^2],
+    recovery), t_sep [s] (NaN likewise), motion (classify codes, -1 outside the cone),
     inside (bool); plus cone_half_angle_deg, torque_nominal [N m] and t_end [s].
     """
     w0 = check_inputs(craft, omega0, thruster, None, t_end)
@@ -264,8 +322,7 @@ def cone_landscape(craft: Spacecraft, omega0, thruster: Thruster, *, n: int = 21
     xs = np.stack([a.ravel(), b.ravel()], axis=1)
     inside = (np.hypot(a, b) <= c * (1 + 1e-12))
     # Only the directions inside the cone are solved (the corners are NaN anyway).
-    out = evaluate_placements(craft, w0, Placement(thruster, None), xs[inside.ravel()], t_end,
-                              margins=True)
+    out = grid_placements(craft, w0, Placement(thruster, None), xs[inside.ravel()], t_end)
 
     def fill(v, empty):
         full = np.full(n * n, empty, dtype=np.asarray(v).dtype)
@@ -273,8 +330,7 @@ def cone_landscape(craft: Spacecraft, omega0, thruster: Thruster, *, n: int = 21
         return full.reshape(n, n)
 
     return dict(tilt_a_deg=g, tilt_b_deg=g, dE_max_final=fill(out.dE_max_final, np.nan),
-                motion=fill(out.code, -1), inside=inside,
-                fast_margin=fill(out.fast_margin, np.nan),
+                t_sep=fill(out.t_sep, np.nan), motion=fill(out.code, -1), inside=inside,
                 cone_half_angle_deg=c, torque_nominal=np.asarray(thruster.torque()),
                 t_end=float(t_end))
 
@@ -285,22 +341,29 @@ def thruster_search(
     thruster: Thruster,
     *,
     face: Face | None = None,
-    n_grid: int = 11,
+    n_grid: int = 31,
     n_starts: int = 4,
     t_end: float = 200.0,
     max_steps: int = 100,
     tol_deg: float = 1e-3,
-    learning_rate: float = 1.0,
+    learning_rate: float | None = None,
+    decay: float | None = None,
     progress: bool = False,
 ) -> ThrusterResult:
     """Least dE_max(inf) [N m] over the thrust tilt (a, b) [deg] within the mounting cone
     (and the offset on ``face`` when given) subject to a fast recovery (module docstring).
 
     ``omega0`` [rad/s] the initial state, ``t_end`` [s] the horizon of each recovery;
-    ``learning_rate`` [deg] the first Adam step (decaying by 0.96 per step); ``tol_deg``
+    ``learning_rate`` [deg] the first Adam step (decaying by ``decay`` per step; defaults
+    0.03 deg and 0.93 from the refined starts, module docstring; with a ``face`` 1.0 and
+    0.96, as the offset on the face is not refined and may have far to go); ``tol_deg``
     the per-step movement below which a start counts as converged. Raises ValueError on
     invalid inputs or when no grid point recovers fast.
     """
+    if learning_rate is None:
+        learning_rate = 0.03 if face is None else 1.0
+    if decay is None:
+        decay = 0.93 if face is None else 0.96
     w0 = check_inputs(craft, omega0, thruster, face, t_end)
     check_count("n_grid", n_grid, 2)
     check_count("n_starts", n_starts, 1)
@@ -312,7 +375,7 @@ def thruster_search(
     c = cone_deg(thruster)
     pts = cone_grid(c, n_grid)
     xs = place.x_of(pts, place.start_uv)
-    grid = evaluate_placements(craft, w0, place, xs, t_end)
+    grid = grid_placements(craft, w0, place, xs, t_end)
     fast = grid.fast & np.isfinite(grid.dE_max_final)
     if not np.any(fast):
         raise ValueError(f"no fast recovery on the {n_grid} x {n_grid} grid over the "
@@ -320,9 +383,14 @@ def thruster_search(
                          "is needed")
     dE_grid = np.where(fast, grid.dE_max_final, np.inf)
     ig = int(np.argmin(dE_grid))
-    spacing = 2 * c / (n_grid - 1)
+    # Starts at least 1.5 x 6 deg apart on a 30 deg cone (the spacing of an 11 x 11 grid),
+    # however fine the grid: distinct basins, not neighbours in one valley.
+    spacing = max(2 * c / (n_grid - 1), c / 5)
     starts = pick_starts(pts, dE_grid, n_starts, spacing)
-    x0 = xs[starts]
+    x0, v0 = refine_starts(craft, w0, place, xs[starts], 2 * c / (n_grid - 1), t_end)
+    if v0.min() < dE_grid[ig]:  # the refined grid point becomes the one to beat
+        k = int(np.argmin(v0))
+        xs, dE_grid, ig = np.concatenate([xs, x0[k:k + 1]]), np.append(dE_grid, v0[k]), len(xs)
 
     f = jnp.result_type(float)
     # The scale of w1': the nominal direction's |T| at the grid's position, over A.
@@ -333,8 +401,8 @@ def thruster_search(
             "dE_ref": jnp.asarray(dE_grid[ig], f), "m_ref": jnp.asarray(m_ref, f),
             "delta": jnp.asarray(_PENALTY_BUFFER * m_ref, f)}
     run = projected_adam(thruster_loss, x0, project_placement, None, data,
-                         options=AdamOptions(learning_rate=learning_rate, max_steps=max_steps,
-                                             tol=tol_deg),
+                         options=AdamOptions(learning_rate=learning_rate, decay=decay,
+                                             max_steps=max_steps, tol=tol_deg),
                          progress=progress, label="x", unit="(deg)")
     fin = evaluate_placements(craft, w0, place, run.x, t_end, margins=True)
     fin_fast = fin.fast & np.isfinite(fin.dE_max_final)
