@@ -1288,9 +1288,15 @@ def _bucket(n: int) -> int:
     return max(MIN_BUCKET, 1 << int(n).bit_length())
 
 
+#: Records refined per call of :func:`_locate`: every batch goes in blocks of this size
+#: (the last padded), so the refinement compiles once (3-4 s on 2 cores) for every
+#: number of records; a padded record costs a few microseconds.
+LOCATE_BLOCK = 8192
+
+
 def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device):
-    """Pad the records to a power-of-two size (one compilation per size, 3-4 s on 2
-    cores, while the refinement itself is cheap) and refine them.
+    """Refine the records in blocks of :data:`LOCATE_BLOCK` (the last padded with copies
+    of the last record).
 
     ``kind``: the condition of each record (:func:`_locate`; a bool array: the crossing
     or a w1 minimum). ``k``: the shared coefficients (three scalars) or per-record ones,
@@ -1299,20 +1305,26 @@ def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device):
     n = Z.shape[0]
     if n == 0:
         return np.zeros((0,), Hi.dtype)
-    size = max(1024, 1 << (n - 1).bit_length())
+    size = -(-n // LOCATE_BLOCK) * LOCATE_BLOCK
     pad = size - n
 
     def padded(x):
         return np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) if pad else x
 
     Z, W, Lo, Hi, m, kind = (padded(x) for x in (Z, W, Lo, Hi, m, kind))
-    args = [jax.device_put(x, device)
-            for x in (Z, W, Lo, Hi, m[:, 0], m[:, 1], m[:, 2], kind)]
-    if isinstance(k, np.ndarray):
+    per_k = isinstance(k, np.ndarray)
+    if per_k:
         k = padded(k)
-        k = tuple(jax.device_put(np.ascontiguousarray(k[:, i]), device) for i in range(3))
-    res = _locate(*args, k, order=order, iters=12 if double else 8)
-    return np.asarray(res)[:n]
+    out = []
+    for s in range(0, size, LOCATE_BLOCK):
+        blk = slice(s, s + LOCATE_BLOCK)
+        args = [jax.device_put(np.ascontiguousarray(x), device)
+                for x in (Z[blk], W[blk], Lo[blk], Hi[blk], m[blk, 0], m[blk, 1], m[blk, 2],
+                          kind[blk])]
+        kb = (tuple(jax.device_put(np.ascontiguousarray(k[blk, i]), device)
+                    for i in range(3)) if per_k else k)
+        out.append(_locate(*args, kb, order=order, iters=12 if double else 8))
+    return np.concatenate([np.asarray(r) for r in out])[:n]
 
 
 _SHARDED_CACHE: dict = {}

@@ -21,8 +21,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import jax.numpy as jnp
 from jaxtyping import Array
+
+from .crossings import array_namespace
 
 if TYPE_CHECKING:  # the batch engine imports this module without diffrax
     from .events import RecoveryMetrics
@@ -43,12 +44,13 @@ def motion_code_of(recovered, t_sep, t_second_min_w1, ok=True) -> Array:
     """The rule on its inputs (arrays of any shape, jax or numpy): ``recovered`` (a
     separatrix crossing within the horizon), ``t_sep`` [s], ``t_second_min_w1`` [s] (NaN:
     no second w1 minimum) and ``ok`` (the solve finished; else :data:`UNFINISHED`). Both
-    engines call this, so the rule is written once."""
-    t2 = jnp.asarray(t_second_min_w1)
-    slow = jnp.isfinite(t2) & (t2 < jnp.asarray(t_sep))
-    code = jnp.where(jnp.asarray(recovered), jnp.where(slow, SLOW_RECOVERY, FAST_RECOVERY),
-                     NO_RECOVERY)
-    return jnp.where(jnp.asarray(ok), code, UNFINISHED).astype(jnp.int32)
+    engines call this, so the rule is written once (in numpy for numpy inputs)."""
+    xp = array_namespace(recovered, t_sep, t_second_min_w1, ok)
+    t2 = xp.asarray(t_second_min_w1)
+    slow = xp.isfinite(t2) & (t2 < xp.asarray(t_sep))
+    code = xp.where(xp.asarray(recovered), xp.where(slow, SLOW_RECOVERY, FAST_RECOVERY),
+                    NO_RECOVERY)
+    return xp.where(xp.asarray(ok), code, UNFINISHED).astype(xp.int32)
 
 
 def motion_code(metrics: RecoveryMetrics) -> Array:

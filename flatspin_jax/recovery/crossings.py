@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = ["crosses", "dip_screen", "hermite_extremum", "first_root", "bisect_sign",
            "DIP_SCREEN_FACTOR"]
@@ -48,6 +49,13 @@ __all__ = ["crosses", "dip_screen", "hermite_extremum", "first_root", "bisect_si
 #: A dip is refined when its Hermite estimate reaches below this fraction of the smaller
 #: end value (module docstring, item 2).
 DIP_SCREEN_FACTOR = 0.5
+
+
+def array_namespace(*xs):
+    """``numpy`` when no argument is a JAX array (or tracer), else ``jax.numpy``: the
+    host-side callers (the batch engine's post-processing) then run in numpy, without one
+    compiled program per array shape."""
+    return jnp if any(isinstance(x, jax.Array) for x in xs) else np
 
 
 def crosses(g_a, g_b, direction: str):
@@ -127,7 +135,7 @@ def first_root(g_a, g_m, g_b, split, direction: str):
     one = crosses(g_a, g_m, direction)
     two = crosses(g_m, g_b, direction)
     whole = crosses(g_a, g_b, direction)
-    found = jnp.where(split, one | two, whole)
+    found = array_namespace(g_a, g_m, g_b, split).where(split, one | two, whole)
     in_first = split & one
     return found, in_first
 
