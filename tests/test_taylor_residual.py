@@ -208,6 +208,22 @@ def test_a_few_hundred_random_torques_against_evaluate_converged():
     np.testing.assert_allclose(r.t_s[same], d.t_s[same], rtol=0, atol=1e-5)
 
 
+def test_two_passes_give_the_one_pass_results(monkeypatch):
+    # The second pass re-runs the long cases from t = 0 on lanes of their own; a lane's
+    # arithmetic is independent of the others, so every field is bit for bit that of one
+    # pass to t_cap (001 Table 2 rows 65 and 70 need 800 and 1600 s, row 45 200 s).
+    from flatspin_jax.batch import taylor
+
+    T = np.array([torque3(polar16(a)) for a in (45.0, 65.0, 70.0)] + [(10.0, 0.0, 0.0)])
+    two = residual_batch(CRAFT, OMEGA0, T)
+    assert two.t_end_used[2] > 4 * 200.0  # row 70 went through the second pass
+    monkeypatch.setattr(taylor, "_FIRST_PASS_HORIZONS", 16)
+    one = residual_batch(CRAFT, OMEGA0, T)
+    for f in ("motion", "t_sep", "t_w3_zero", "t_w2_zero", "t_s", "dE_max_final",
+              "dE_max_final_bound", "t_s_bound", "t_end_used", "converged", "n_steps", "ok"):
+        np.testing.assert_array_equal(getattr(two, f), getattr(one, f), err_msg=f)
+
+
 @pytest.mark.slow
 def test_random_torques_against_evaluate_converged():
     # a few hundred random torques, both engines with the default cap of 3200 s: where both

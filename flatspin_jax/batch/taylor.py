@@ -91,7 +91,15 @@ lane pauses; at the next refill its estimates get the bounds of
 :func:`~flatspin_jax.recovery.converge.error_bound` from the estimates at T_(j-1) and
 T_(j-2), exactly as evaluate_converged computes them (same floors, same tolerance test),
 and the lane stops where they meet the tolerance, at t_cap, or (``crossing_by``) at a
-horizon without a crossing; otherwise it resets its sums and goes on. The w1 minima are
+horizon without a crossing; otherwise it resets its sums and goes on. A batch runs in two
+passes: every case to at most ``_FIRST_PASS_HORIZONS`` t_end (800 s for 200 s), then the
+few cases the rule would carry further again from t = 0 to t_cap on lanes of their own.
+A lane's arithmetic does not depend on the other lanes, so the results are bit for bit
+those of one pass; the lock-step loop no longer holds all its lanes for the longest case
+(measured, 2 cores, the 10^4 Monte-Carlo samples of the design job's robust tilt: 14.5 s
+in one pass, 9.9 s in two, 12.3 s with the first to 1600 s, 16.3 s to 400 s). A step of a
+narrow loop costs ~30 us whatever its width (the 64^2 map's longest case, 65 792 steps
+to 3200 s, takes 2.2 s on 16 lanes), so one long case still sets a floor. The w1 minima are
 counted up to the crossing's step (the class is that of the horizon used); w3 = 0 (first,
 either sign) and w2 = 0 (first after it) follow the same in-step rule, their rates at the
 step ends from the Euler field and their extrema at the Hermite estimate (as for the
@@ -863,6 +871,10 @@ def classify_batch(
 #: on the step polynomial, the last at the step's end. 1 clips every sample to a step end.
 _SAMPLES_PER_STEP = 3
 
+#: The tail's first pass runs every case to at most this many times ``t_end``
+#: (:func:`residual_batch`); the cases that need longer horizons go on in a second pass.
+_FIRST_PASS_HORIZONS = 4
+
 #: Scalar options of the tail, in the order the lanes receive them (:func:`_run_lanes`).
 _TAIL_OPTIONS = ("t_cap", "cross_by", "rtol", "atol", "t_s_atol")
 
@@ -973,10 +985,34 @@ def residual_batch(
     check_tolerances(rtol, atol, t_s_atol)
     opts = dict(t_cap=t_cap, cross_by=cross_by, rtol=float(rtol), atol=float(atol),
                 t_s_atol=float(t_s_atol))
-    out, ctx = _run_batch(craft, omega0, torques, t_end=t_end, tol=tol, order=order,
-                          dtype=dtype, lanes=lanes, refill_every=refill_every,
-                          max_iters=max_iters, max_steps=max_steps, schedule=schedule,
-                          devices=devices, tail={key: opts[key] for key in _TAIL_OPTIONS})
+    def run(craft_, omega0_, torques_, t_cap_, schedule_, lanes_):
+        return _run_batch(craft_, omega0_, torques_, t_end=t_end, tol=tol, order=order,
+                          dtype=dtype, lanes=lanes_, refill_every=refill_every,
+                          max_iters=max_iters, max_steps=max_steps, schedule=schedule_,
+                          devices=devices, tail={key: (t_cap_ if key == "t_cap" else opts[key])
+                                                 for key in _TAIL_OPTIONS})
+
+    # Two passes (module docstring, "The tail"): every case to the horizon t_first, then
+    # the few that the rule would carry further, from t = 0 to t_cap on lanes of their own.
+    # A lane's arithmetic does not depend on the others, so the results are those of one
+    # pass; only the lock-step schedule changes.
+    t_first = min(t_cap, _FIRST_PASS_HORIZONS * t_end)
+    out, ctx = run(craft, omega0, torques, t_first, schedule, lanes)
+    if t_first < t_cap:
+        go_on = (out["ok"] & (out["Tu"] == t_first) & ~out["conv"]
+                 & (out["found"] | (t_first < cross_by)))
+        idx = np.nonzero(go_on)[0]
+        if idx.size:
+            inertia, w0_all, n_all = batch_inputs(craft, omega0, np.asarray(torques, float))
+            sub_craft = craft if inertia.ndim == 1 else Spacecraft(
+                *(np.ascontiguousarray(inertia[idx, j]) for j in range(3)))
+            sub_w0 = w0_all if w0_all.ndim == 1 else w0_all[idx]
+            sub_T = np.broadcast_to(np.asarray(torques, float), (n_all, 3))[idx]
+            sub_sched = schedule if isinstance(schedule, str) or schedule is None else (
+                np.asarray(schedule, float)[idx])
+            out2, _ = run(sub_craft, sub_w0, sub_T, t_cap, sub_sched, None)
+            for key, v in out2.items():
+                out[key][idx] = v
     m, k, kc, order, double, devices, n, npdt = (
         ctx[key] for key in ("m", "k", "kc", "order", "double", "devices", "n", "npdt"))
     found, n_min, f3, f4 = out["found"], out["n_min"], out["f3"], out["f4"]

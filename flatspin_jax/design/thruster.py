@@ -227,8 +227,14 @@ def _torques(placement, xs):
 
 
 def placement_torques(placement: Placement, xs) -> np.ndarray:
-    """T = r x F d [N m] at the search vectors xs (N, p), numpy (N, 3)."""
-    return np.asarray(_torques(placement, jnp.asarray(np.atleast_2d(xs), jnp.result_type(float))))
+    """T = r x F d [N m] at the search vectors xs (N, p), numpy (N, 3). The rows are
+    padded to a multiple of 1024 (copies of the last), so that the grids of every size
+    share one compiled program."""
+    x = np.atleast_2d(np.asarray(xs, dtype=float))
+    n = x.shape[0]
+    pad = -n % 1024
+    x = np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) if pad else x
+    return np.asarray(_torques(placement, jnp.asarray(x, jnp.result_type(float))))[:n]
 
 
 def evaluate_placements(craft, omega0, placement: Placement, xs, t_end, *,
