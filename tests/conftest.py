@@ -1,18 +1,34 @@
-"""Test-wide precision: the library never flips global JAX flags; the tests do.
+"""Test-wide settings: the library never flips global JAX flags; the tests do.
 
-The CLI turns on JAX's persistent compilation cache in the user's cache folder; tests that
-call ``flatspin_jax.cli.main`` in-process would turn it on for the rest of their worker
-and write into that folder. Tests run without it (a fresh clone's timing, no writes into
-the user's home); the cache itself is tested in a subprocess of its own (tests/test_cli.py).
+Precision: float64, to compare with the papers.
+
+Compilation cache: the CLI turns on JAX's persistent compilation cache in the user's
+cache folder; tests that call ``flatspin_jax.cli.main`` in-process would turn it on for
+the rest of their worker and write into that folder, so the CLI's cache is off here
+(``FLATSPIN_NO_CACHE``; it is tested in a subprocess of its own, tests/test_cli.py).
+Instead every test run has a cache folder of its own, shared by its xdist workers (named
+after the run's ``PYTEST_XDIST_TESTRUNUID``; a new temporary folder without xdist): a
+program that both workers need, or that two test files build from different closures, is
+compiled once per run. It starts empty, so a run still pays every compilation once, as a
+fresh clone does.
 """
 
 import os
+import tempfile
 
 os.environ.setdefault("FLATSPIN_NO_CACHE", "1")
 
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+_run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+_cache = (os.path.join(tempfile.gettempdir(), f"flatspin_jax_tests_{_run}") if _run
+          else tempfile.mkdtemp(prefix="flatspin_jax_tests_"))
+os.makedirs(_cache, exist_ok=True)
+jax.config.update("jax_compilation_cache_dir", _cache)
+# Only programs that take a while to compile: the small ones cost more to store and load.
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 import pytest  # noqa: E402
 
