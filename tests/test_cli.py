@@ -143,16 +143,6 @@ def test_optimize_residual_json(capsys):
     assert p["dE_max_final"] == pytest.approx(1.1251, rel=1e-3)
 
 
-def test_sensitivity_json(capsys):
-    rc, out, _ = run(capsys, "sensitivity", "--json")
-    p = json.loads(out)
-    assert rc == 0
-    # T1* ~ Omega0^2 and is homogeneous of degree 1 in (A, B, C) (000 eqs. 21, 26).
-    t1 = p["table"]["T1_star"]
-    assert t1["Omega0"]["elasticity"] == pytest.approx(2.0, abs=1e-8)
-    assert sum(t1[k]["elasticity"] for k in "ABC") == pytest.approx(1.0, abs=1e-8)
-
-
 def test_reproduce_cli_one_item(tmp_path, capsys):
     # One cheap item through the command: report.md / report.json written, counts printed.
     rc = main(["reproduce", "--paper", "beyond", "--only", "beyond-inertial", "--out",

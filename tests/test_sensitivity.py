@@ -273,3 +273,20 @@ def test_thruster_table_json_format_and_top_sensitivities(table, thruster_table1
     assert {e["parameter"] for e in top_sensitivities(thruster_table1, 100)} <= \
         set(THRUSTER_PARAMETERS)
     assert top_sensitivities(table, n=0) == []
+
+
+def test_cli_sensitivity_json(table, capsys):
+    # `flatspin sensitivity` (defaults: the paper craft, 5 rpm, T = (10, -10, 0) N m) is this
+    # file's table (in this file: the same compiled programs). T1* ~ Omega0^2 and is
+    # homogeneous of degree 1 in (A, B, C) (000 eqs. 21, 26).
+    from flatspin_jax import cli
+
+    assert cli.main(["sensitivity", "--json"]) == 0
+    p = json.loads(capsys.readouterr().out)
+    t1 = p["table"]["T1_star"]
+    assert t1["Omega0"]["elasticity"] == pytest.approx(2.0, abs=1e-8)
+    assert sum(t1[k]["elasticity"] for k in "ABC") == pytest.approx(1.0, abs=1e-8)
+    for metric in ("t_sep", "dE_max_final"):
+        for k in ("A", "B", "C", "T1", "T2"):
+            assert p["table"][metric][k]["elasticity"] == pytest.approx(
+                table[metric][k]["elasticity"], rel=1e-9), (metric, k)
