@@ -14,13 +14,16 @@ def _poly(x, y):
     return {"s": x * y + 1.0, "pair": (x.sum(), y[::-1])}
 
 
-def test_exported_call_matches_jit_and_reuses_its_file(tmp_path):
+def test_exported_call_matches_jit_and_reuses_its_file(tmp_path, monkeypatch):
+    from flatspin_jax.app import aot
+
     x, y = np.arange(4.0), np.linspace(0.0, 1.0, 4)
     plain = exported_call("poly", _poly, (x, y), None)
     first = exported_call("poly", _poly, (x, y), str(tmp_path))
     files = sorted(p.name for p in tmp_path.iterdir())
     assert len(files) == 1 and files[0].startswith("export-poly-")
-    second = exported_call("poly", _poly, (x, y), str(tmp_path))  # from the file
+    monkeypatch.setattr(aot, "_CALLABLES", {})  # as a new process: from the file
+    second = exported_call("poly", _poly, (x, y), str(tmp_path))
     for got in (first, second):
         # elementwise arithmetic of one program: equal to the rounding of float64
         np.testing.assert_allclose(got["s"], plain["s"], rtol=1e-15)
@@ -29,8 +32,9 @@ def test_exported_call_matches_jit_and_reuses_its_file(tmp_path):
     # other shapes: another file
     exported_call("poly", _poly, (np.arange(3.0), np.ones(3)), str(tmp_path))
     assert len(list(tmp_path.iterdir())) == 2
-    # a damaged file is exported again
+    # a damaged file is exported again (by a new process)
     (tmp_path / files[0]).write_bytes(b"not a program")
+    monkeypatch.setattr(aot, "_CALLABLES", {})
     again = exported_call("poly", _poly, (x, y), str(tmp_path))
     np.testing.assert_allclose(again["s"], plain["s"], rtol=1e-15)
     assert (tmp_path / files[0]).stat().st_size > 100

@@ -26,6 +26,9 @@ import numpy as np
 __all__ = ["exported_call", "source_hash"]
 
 _SOURCE_HASH: str | None = None
+#: Callables already built in this process, by name (plain jit) or file (exported): a
+#: second call with the same name does not trace or load again.
+_CALLABLES: dict = {}
 
 
 def source_hash() -> str:
@@ -60,15 +63,20 @@ def exported_call(name: str, fun: Callable, args, folder: str | None):
     """``fun(*args)`` for arrays ``args``, through an exported program kept in ``folder``
     (module docstring); ``folder`` None: a plain ``jax.jit`` call. ``fun`` must return a
     pytree of tuples, lists and dicts of arrays; ``name`` must name ``fun`` and every
-    setting it closes over (two functions with one name would share a file)."""
+    setting it closes over (two functions with one name would share a file and, in one
+    process, one compiled program)."""
     import jax
     from jax import export
 
     args = [np.asarray(a) for a in args]
     if folder is None:
-        return jax.jit(fun)(*args)
+        if name not in _CALLABLES:
+            _CALLABLES[name] = jax.jit(fun)
+        return _CALLABLES[name](*args)
     specs = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in args]
     path = os.path.join(folder, f"export-{name}-{_key(name, specs)}.bin")
+    if path in _CALLABLES:
+        return _CALLABLES[path](*args)
     exp = None
     if os.path.exists(path):
         try:
@@ -88,4 +96,5 @@ def exported_call(name: str, fun: Callable, args, folder: str | None):
         except (OSError, ImportError):  # read-only folder, or no flatbuffers: not kept
             if os.path.exists(tmp):
                 os.remove(tmp)
-    return exp.call(*args)
+    _CALLABLES[path] = jax.jit(exp.call)
+    return _CALLABLES[path](*args)

@@ -959,10 +959,11 @@ def residual_batch(
     :func:`classify_batch` (per-case craft and states, T1 < 0 run as the mirror, whose
     tail estimates are those of the original motion: E and H^2 are the same), except
     ``lanes`` (default the largest power of two <= N per device, / 16, in [64, 1024]: the
-    lanes' lengths differ far more) and ``schedule``, which may also be an array (N,) of
-    expected lengths, run
-    longest first (NaN first), e.g. the crossing times ``classify_batch(...).t_sep`` (a
-    late crossing needs a long tail; measured on the recovering cells of the 64^2 and
+    lanes' lengths differ far more; ``lanes`` sets the first pass's, the second pass takes
+    the default for its own number of cases, module docstring "The tail") and
+    ``schedule``, which may also be an array (N,) of expected lengths, run longest first
+    (NaN first), e.g. the crossing times ``classify_batch(...).t_sep`` (a late crossing needs a
+    long tail; measured on the recovering cells of the 64^2 and
     128^2 maps: within the noise of "auto", +-20 %). float64 is the validated path;
     ``dtype=jnp.float32`` runs (tol 1e-6), but the window sums then carry rounding errors
     that the bounds do not cover (measured: 1e-5 relative in dE_max(inf) at 200 s, 0.6 %
