@@ -152,6 +152,25 @@ def reference_events(inertia, omega0, torque, *, t_end: float = 200.0,
     )
 
 
+def first_zero_dense(sol, component: int, t_from: float = 0.0, per_step: int = 16) -> float:
+    """First zero [s] after ``t_from`` of the rate ``component`` of a dense ``solve_ivp``
+    solution, found by sampling each solver step at ``per_step`` points and ``brentq``.
+
+    scipy's own event location tests the sign at step ends only, so a zero pair inside
+    one step (a shallow dip through zero) escapes it; the samples catch every dip wider
+    than a step / ``per_step``."""
+    edges = np.concatenate([[t_from], sol.t[sol.t > t_from]])
+    ts = np.concatenate([np.linspace(a, b, per_step + 1)[:-1]
+                         for a, b in zip(edges[:-1], edges[1:], strict=True)] + [edges[-1:]])
+    ts = ts[ts > t_from]  # a zero at t_from itself does not count
+    g = sol.sol(ts)[component]
+    idx = np.nonzero(np.sign(g[1:]) != np.sign(g[:-1]))[0]
+    if not idx.size:
+        return math.nan
+    i = idx[0]
+    return float(brentq(lambda t: sol.sol(t)[component], ts[i], ts[i + 1], xtol=1e-14))
+
+
 def event_times(inertia, omega0, torque, **kw):
     """(t_first_min_w1, t_sep, t_w3_zero, t_w2_zero) [s]."""
     ev = reference_events(inertia, omega0, torque, **kw)

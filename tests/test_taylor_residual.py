@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 import pytest
+from reference import PAPER_INERTIA, first_zero_dense, reference_events
 
 from flatspin_jax.analytic.published import TABLE1_001
 from flatspin_jax.batch.taylor import residual_batch
@@ -206,6 +207,21 @@ def test_a_few_hundred_random_torques_against_evaluate_converged():
     assert same.sum() >= 200
     np.testing.assert_allclose(r.dE_max_final[same], d.dE_max_final[same], rtol=1e-6)
     np.testing.assert_allclose(r.t_s[same], d.t_s[same], rtol=0, atol=1e-5)
+
+
+def test_a_grazing_w3_zero_is_found():
+    # After this slow recovery (crossing 131.3 s) w3 dips 1.34e-7 rad/s below zero near
+    # t = 501.39 s, inside one Taylor step, and comes back; the next zero is 2.4 s later.
+    # The reference samples the dense DOP853 solution (rtol 1e-12) inside every step.
+    # Conditioning: w3' there is 1.1e-4 rad/s^2, so an error of 1e-9 rad/s in w3 (far
+    # above either integrator's) moves the root by 1e-5 s.
+    T = np.array([(3.294117647058824, -9.254901960784313, 0.0)])
+    ref = reference_events(PAPER_INERTIA, OMEGA0, T[0], t_end=510.0)
+    t3 = first_zero_dense(ref.sol, 2)
+    assert 501.0 < t3 < 502.0 and ref.t_w3_zero > t3 + 2.0  # scipy's sign test misses it
+    r = residual_batch(CRAFT, OMEGA0, T)
+    assert r.t_w3_zero[0] == pytest.approx(t3, abs=1e-5)
+    assert r.t_w2_zero[0] == pytest.approx(first_zero_dense(ref.sol, 1, t3), abs=1e-5)
 
 
 def test_two_passes_give_the_one_pass_results(monkeypatch):

@@ -66,14 +66,13 @@ not hold the other lanes idle.
 **Events** follow the one in-step definition of :mod:`flatspin_jax.recovery.crossings`,
 as in the diffrax path: a sign change of the condition at the step ends, or a dip inside
 the step (values and rates at both ends exact from the series, the Hermite screen, then
-the value at the extremum on the step polynomial: for w1' after one Newton step from the
-Hermite estimate, for dE_sep at the estimate; with at most one extremum per step a step
-holds at most one w1 minimum). The
-class comes from :func:`flatspin_jax.recovery.classify.motion_code_of`. Event times are
-found after the loop from the saved step (state, t and the bracket, [t, t_e] or
-[t_e, t + h] for a dip): the step polynomial is recomputed and the bracketed root refined
-by safeguarded Newton (bisection fallback) to full precision; only the records that are
-needed are refined.
+the value at the extremum on the step polynomial: for w1', w3 and w2 after one Newton
+step from the Hermite estimate, for dE_sep at the estimate; with at most one extremum per
+step a step holds at most one w1 minimum). The class comes from
+:func:`flatspin_jax.recovery.classify.motion_code_of`. Event times are found after the
+loop from the saved step (state, t and the bracket, [t, t_e] or [t_e, t + h] for a dip):
+the step polynomial is recomputed and the bracketed root refined by safeguarded Newton
+(bisection fallback) to full precision; only the records that are needed are refined.
 
 **The tail** (:func:`residual_batch`): dE_max(inf) and t_s with the error bounds and the
 horizon rule of :mod:`flatspin_jax.recovery.converge`, and t(w3 = 0), t(w2 = 0). A lane
@@ -102,9 +101,12 @@ narrow loop costs ~30 us whatever its width (the 64^2 map's longest case, 65 792
 to 3200 s, takes 2.2 s on 16 lanes), so one long case still sets a floor. The w1 minima are
 counted up to the crossing's step (the class is that of the horizon used); w3 = 0 (first,
 either sign) and w2 = 0 (first after it) follow the same in-step rule, their rates at the
-step ends from the Euler field and their extrema at the Hermite estimate (as for the
-crossing); a w2 root after t_w3 in the w3 step itself is searched after the loop on that
-step's polynomial cut at t_w3, as events.find_event cuts its step. The tail's step is
+step ends from the Euler field and their extrema one Newton step from the Hermite
+estimate (as for w1': a w3 dip only 1.3e-7 rad/s below zero, 001's paper craft at
+T = (3.29, -9.25, 0) N m, t = 501.39 s, is missed at the estimate itself; a lane looks
+for one of them at a time, so they share one condition per step); a w2 root after t_w3 in
+the w3 step itself is searched after the loop on that step's polynomial cut at t_w3, as
+events.find_event cuts its step. The tail's step is
 ~1.6x the classifier's work (measured: 380 against 206 ns per lane-step on 2 cores, one
 sample per step); clipping every sample to a step end added up to 768 steps per horizon,
 most of a 200 s run. With three samples a step (measured, 2 shared cores, the 10^4 cases of
@@ -501,49 +503,57 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, n_live=None, *, order, tol,
                                         strict=True)))
         # The tail. w3 = 0 (first, either sign) and w2 = 0 (first after it), by the same
         # in-step rule, with the rates at both ends from the Euler field (as the diffrax
-        # path takes them) and the extremum at the Hermite estimate, as for dE_sep. Only
-        # the values there need the series (one Horner each); the screens are recomputed
-        # from the fused values below. A w2 root in the w3 step after t_w3 is found after
-        # the loop (residual_batch).
+        # path takes them) and the extremum at the Hermite estimate refined by one Newton
+        # step, as for w1'. A lane looks for one of the two at a time (w3 until it is
+        # found, then w2), so one condition z per lane: z = w3, then w2. Only its
+        # extremum and the value there need the series; the screen is recomputed from the
+        # fused values below. A w2 root in the w3 step after t_w3 is found after the loop
+        # (residual_batch).
         f3, f4 = st["f3"], st["f4"]
+        live_z = act & ~(f3 & f4)
 
-        def zero_screen(g0, g1, r0, r1, live):
-            sdp = live & dip_screen(h, g0, g1, r0, r1, _recip_any, _sqrt_mul)
+        def zero_screen(g0, g1, r0, r1):
+            sdp = live_z & dip_screen(h, g0, g1, r0, r1, _recip_any, _sqrt_mul)
             te, _ = hermite_extremum(h, g0, g1, jnp.where(sdp, r0, -1.0),
                                      jnp.where(sdp, r1, 1.0), _recip_any, _sqrt_mul)
             return sdp, te
 
-        def rates(v1, v2, v3):  # w2' and w3' (000 eq. 1)
-            return m2 + k2 * v1 * v3, m3 - k3 * v1 * v2
+        def z_rate(v1, v2, v3):  # w3' (000 eq. 1), then w2'
+            return jnp.where(f3, m2 + k2 * v1 * v3, m3 - k3 * v1 * v2)
 
-        r2a, r3a = rates(w1, w2, w3)
-        _, te3 = zero_screen(w3, n3, r3a, rates(n1, n2, n3)[1], act & ~f3)
-        _, te4 = zero_screen(w2, n2, r2a, rates(n1, n2, n3)[0], act & f3 & ~f4)
-        g3m, g4m = _horner(c, te3), _horner(b, te4)
+        z_a, z_b = jnp.where(f3, w2, w3), jnp.where(f3, n2, n3)
+        zr_a = z_rate(w1, w2, w3)
+        _, tz = zero_screen(z_a, z_b, zr_a, z_rate(n1, n2, n3))
+        # One Newton step on z' from the Hermite estimate, as for w1' above: a zero pair
+        # 1e-7 rad/s deep (a grazing w3 = 0 after the recovery, where w3 swings by
+        # ~0.1 rad/s) is far below the value's error at the estimate itself.
+        cz = [jnp.where(f3, bn, cn) for bn, cn in zip(b, c, strict=True)]
+        dz = [(n + 1) * cz[n + 1] for n in range(order)]
+        ddz = [(n + 1) * dz[n + 1] for n in range(order - 1)]
+        tz = jnp.clip(tz - _horner(dz, tz) * _recip_any(_horner(ddz, tz)), 0.0, h)
+        gzm = _horner(cz, tz)
         # Everything the updates below use, out of one fused loop (as above): the new
         # state, the event values and brackets and the states at the inner samples, paired
-        # as complex numbers. The zero events' screens are recomputed from its outputs
+        # as complex numbers. The zero event's screen is recomputed from its outputs
         # (cheap): a loop with more outputs is split by XLA, which recomputes the series in
         # each part (measured in the compiled step: 4.4x the operations and 5x the time
         # with the brackets and samples in it too, 1.14x the operations with the screens'
         # flags and extrema; unpaired, 16 outputs already split, 15 did not; paired, the
-        # 12 of three samples per step and the 14 of four stay one loop, 16 split).
+        # 12 of three samples per step and the 14 of four stay one loop, 16 split; 13
+        # with a second zero condition took 1.7x the time).
         Zn, Wn, LH, HS, G, up, down, samp, *inner = _fuse(
             [lax.complex(n1, n2), lax.complex(n3, t_new), lax.complex(lo_m, hi_m),
-             lax.complex(h, sHv), lax.complex(g3m, g4m), up, down, samp, *inner])
+             lax.complex(h, sHv), lax.complex(gzm, tz), up, down, samp, *inner])
         n1, n2, n3, t_new = _unpack(Zn, Wn)
         lo_m, hi_m = jnp.real(LH), jnp.imag(LH)
         h, sHv = jnp.real(HS), jnp.imag(HS)
-        g3m, g4m = jnp.real(G), jnp.imag(G)
-        r2b, r3b = rates(n1, n2, n3)
-
-        def zero_event(g0, g1, r0, r1, g_m, live):
-            sdp, te = zero_screen(g0, g1, r0, r1, live)
-            hit, fst = first_root(g0, g_m, g1, sdp, "either")
-            return live & hit, jnp.where(sdp & ~fst, t + te, t), jnp.where(fst, t + te, t_new)
-
-        hit3, lo3, hi3 = zero_event(w3, n3, r3a, r3b, g3m, act & ~f3)
-        hit4, lo4, hi4 = zero_event(w2, n2, r2a, r2b, g4m, act & f3 & ~f4)
+        gzm, tz = jnp.real(G), jnp.imag(G)
+        z_b = jnp.where(f3, n2, n3)
+        sdp, _ = zero_screen(z_a, z_b, zr_a, z_rate(n1, n2, n3))
+        hit_z, fst = first_root(z_a, gzm, z_b, sdp, "either")
+        hit_z = live_z & hit_z
+        lo_z, hi_z = jnp.where(sdp & ~fst, t + tz, t), jnp.where(fst, t + tz, t_new)
+        hit3, hit4 = hit_z & ~f3, hit_z & f3
         # The samples inside the step, in order, then the one at its end where it ends on
         # one (tail.py); the step polynomial at a sample time inside the step is the
         # state there to the series' tolerance, as a step end is.
@@ -568,8 +578,8 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, n_live=None, *, order, tol,
         cross = down & ~st["found"]
         for tag, sel, lo_e, hi_e in (("r1", up & (n_min == 1), lo_m, hi_m),
                                      ("r2", up & (n_min == 2), lo_m, hi_m),
-                                     ("rs", cross, t, sHv), ("r3", hit3, lo3, hi3),
-                                     ("r4", hit4, lo4, hi4)):
+                                     ("rs", cross, t, sHv), ("r3", hit3, lo_z, hi_z),
+                                     ("r4", hit4, lo_z, hi_z)):
             new[tag + "Z"] = jnp.where(sel, st["Z"], new[tag + "Z"])
             new[tag + "W"] = jnp.where(sel, st["W"], new[tag + "W"])
             new[tag + "L"] = jnp.where(sel, lo_e, new[tag + "L"])
