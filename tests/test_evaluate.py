@@ -67,3 +67,28 @@ def test_samples_come_from_the_same_solve(batch):
     assert np.all(np.isnan(sampled.w_events[2, 1]))  # no crossing: no rates at t_sep
     with pytest.raises(ValueError):
         evaluate(INERTIA, omega0, TORQUE, samples=5, margins=True)
+
+
+def test_a_torque_with_t1_below_zero_gives_its_mirrors_metrics():
+    # (w1, w2, T1, T2) -> -(w1, w2, T1, T2) maps solutions of the Euler equations onto
+    # solutions (000 eq. 1), and a flat spin (0, 0, W) onto itself: T = (-10, 10) N m is
+    # 001 Table 1's (10, -10) turned by pi about z. Every floating-point operation of the
+    # field maps onto itself up to sign, so both solves take the same steps and their
+    # events and estimates agree to rounding (1e-9 relative leaves orders to spare; the
+    # estimator's old w1 > 0 test was off by 1.7e-3 relative here and gave t_s = NaN).
+    # The w1 minima of the mirror are the minima of sign(T1) w1 (events.spin_up_side).
+    ev = evaluate(INERTIA[0], W0, np.array([[10.0, -10.0, 0.0], [-10.0, 10.0, 0.0]]),
+                  margins=True)
+    m = ev.metrics
+    for name in ("t_sep", "t_first_min_w1", "t_w3_zero", "t_w2_zero", "t_s", "dE_max_final",
+                 "dE_max_final_spread", "dE_max_initial", "dE_max_end"):
+        a, b = np.asarray(getattr(m, name))
+        assert np.isfinite(a), name
+        assert b == pytest.approx(a, rel=1e-9), name
+    for name in ("w1_at_sep", "w1_first_min"):  # the rates as they are: w1 < 0 for T1 < 0
+        a, b = np.asarray(getattr(m, name))
+        assert b == pytest.approx(-a, rel=1e-9), name
+    assert np.isnan(m.t_second_min_w1).all()
+    a, b = np.asarray(ev.fast_margin)
+    assert a > 0 and b == pytest.approx(a, rel=1e-9)
+    assert ev.code[0] == ev.code[1] == fs.FAST_RECOVERY

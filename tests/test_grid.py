@@ -58,13 +58,15 @@ def both():
 
 
 def reference(d, field):
-    """The diffrax evaluator's ``field`` per case of CASES, read on the mirror for the rows
-    with T1 < 0 where it is not invariant under the mirror (see below)."""
+    """The diffrax evaluator's ``field`` per case of CASES. For T1 < 0 both engines give
+    the mirror's times and residuals (recovery/events.py spin_up_side): checked here
+    against the diffrax evaluator's own runs of the mirrors (rows after CASES), which
+    take the same steps (the field maps onto itself up to sign), to rounding."""
     v = np.asarray(getattr(d.metrics, field))
-    out = v[:len(CASES)].copy()
-    if field in ("t_first_min_w1", "t_second_min_w1", "dE_max_final", "t_s"):
-        out[NEG] = v[len(CASES):]
-    return out
+    n = len(CASES)
+    np.testing.assert_allclose(v[n:], v[:n][NEG], rtol=1e-9, atol=0, equal_nan=True,
+                               err_msg=field)
+    return v[:n]
 
 
 def test_classes_and_events_agree_with_the_diffrax_evaluator(both):

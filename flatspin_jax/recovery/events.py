@@ -84,6 +84,7 @@ __all__ = [
     "recovery_metrics",
     "metrics_from_trajectory",
     "find_event",
+    "spin_up_side",
     "EventTime",
     "nan_unless",
     "with_nan_gradients",
@@ -286,6 +287,19 @@ def with_nan_gradients(m: RecoveryMetrics) -> RecoveryMetrics:
 
 
 @eqx.filter_jit
+def spin_up_side(torque):
+    """-1 where T1 < 0, else +1: the side of the w1 axis the torque spins the craft up to.
+
+    The Euler equations are invariant under (w1, w2, T1, T2) -> -(w1, w2, T1, T2) (000
+    eq. 1), which maps a flat spin about z onto itself, so a torque with T1 < 0 drives
+    the mirror image of the motion under (-T1, -T2, T3). The recovery's events and
+    estimates are defined on ``side * w1`` (the w1 minima of 001 sec. 3 are minima of
+    side w1; the tail estimates test side w1 > 0), so T1 < 0 gets its mirror's times and
+    residuals, as in the batch engine (:func:`flatspin_jax.batch.taylor.half_plane`); the
+    rates themselves are reported as they are (w1 < 0 for T1 < 0)."""
+    return jnp.where(jnp.asarray(torque)[..., 0] < 0, -1.0, 1.0)
+
+
 def metrics_from_trajectory(
     craft: Spacecraft, traj: Trajectory, *, tail_fraction: float = 0.3, tail_samples: int = 768,
     nan_gradients: bool = True,
@@ -300,9 +314,10 @@ def metrics_from_trajectory(
     inertia, torque = traj.inertia, traj.torque
     m = torque / inertia
     k1, k2, k3 = craft.k1, craft.k2, craft.k3
+    side = spin_up_side(torque)
 
-    def w1_rate(y):
-        return euler_rates(inertia, torque, y)[0]
+    def w1_rate(y):  # of side w1: its minima are the w1 minima of the mirror for T1 < 0
+        return side * euler_rates(inertia, torque, y)[0]
 
     def sep(y):
         return delta_E_sep(craft, y)
@@ -336,7 +351,9 @@ def metrics_from_trajectory(
     w1, w2, w3 = yw[:, 0], yw[:, 1], yw[:, 2]
     dE_raw = delta_E_max(craft, yw)
     alpha = jnp.sqrt(2.0 * craft.A * dE_raw / (craft.B * craft.C))
-    spun_up = (w1 > 0) & (alpha > 0)
+    # The correction and the t_s estimate are invariant under the mirror; only the side
+    # of the spin-up is tested (spin_up_side).
+    spun_up = (side * w1 > 0) & (alpha > 0)
     alpha_c = alpha + jnp.where(
         spun_up, (m[1] * w3 - m[2] * w2) / jnp.where(spun_up, alpha * w1, 1.0), 0.0
     )
@@ -353,10 +370,11 @@ def metrics_from_trajectory(
     dE_final = jnp.mean(dE_c) - slope * jnp.mean(x)
     spread = 0.5 * (jnp.max(dE_c) - jnp.min(dE_c))
 
+    ahead = side * w1 > 0
     d1 = jnp.where(
-        w1 > 0, k1 * (k2 * w3**2 - k3 * w2**2) / (4.0 * k2 * k3 * jnp.where(w1 > 0, w1, 1.0)), 0.0
+        ahead, k1 * (k2 * w3**2 - k3 * w2**2) / (4.0 * k2 * k3 * jnp.where(ahead, w1, 1.0)), 0.0
     )
-    has_m1 = m[0] > 0
+    has_m1 = m[0] != 0
     last = tail_samples // 3  # t_s: the latest third of the window is accurate enough
     t_s = jnp.mean((tw - _safe_div(w1 - d1, m[0], has_m1))[-last:])
     t_s = jnp.where(recovered & has_m1, t_s, jnp.nan)

@@ -15,7 +15,7 @@ from ..physics.body import Spacecraft
 from ..physics.dynamics import euler_rates
 from .classify import is_fast
 from .crossings import bisect_sign, hermite_extremum
-from .events import find_event, metrics_from_trajectory, with_nan_gradients
+from .events import find_event, metrics_from_trajectory, spin_up_side, with_nan_gradients
 from .simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
 
 __all__ = ["RecoveryMargins", "recovery_margins"]
@@ -100,9 +100,10 @@ def _least_rate(traj, w1dot, w1ddot, t_a, t_b):
 def _margins_from_trajectory(craft, traj, metrics):
     inertia, torque = traj.inertia, traj.torque
     sg = jax.lax.stop_gradient
+    side = spin_up_side(torque)
 
-    def w1dot(y):
-        return euler_rates(inertia, torque, y)[0]
+    def w1dot(y):  # of side w1, as the events (events.spin_up_side)
+        return side * euler_rates(inertia, torque, y)[0]
 
     def w1ddot(y):
         return jax.jvp(w1dot, (y,), (euler_rates(inertia, torque, y),))[1]
