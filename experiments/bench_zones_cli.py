@@ -10,8 +10,8 @@
       fourth-quadrant cells without a crossing by t_end (flatspin_jax.batch.zonemap:
       zone ``unresolved`` after the t_end pass) run again from t = 0 to the cap t_cap
       (12800 s, zonemap.T_CAP) by classify_batch (warm);
-  (b') the same on the engine split as the CLI splits it (run_sweep's 4 strided chunks of
-      16384 cells, the extended cells padded to a power of two), to locate a difference;
+  (b') the same on the engine split as the CLI splits it (run_sweep's strided chunks of
+      its default chunk_size, then the extended cells), to locate a difference;
   (c) heyoka on the t_end pass via experiments/bench_zones.py's heyoka engine (a process
       per core, scalar mode, its tol 1e-13) and the same events in heyoka's batch mode (its
       SIMD width, lanes refilled as they finish); the faster is heyoka's time. heyoka
@@ -33,6 +33,7 @@ Run:  .venv/bin/python experiments/bench_zones_cli.py [--grid 256] [--repeats 1]
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
 import multiprocessing as mp
@@ -196,6 +197,7 @@ def main(argv=None):
 
     jax.config.update("jax_enable_x64", True)
     from flatspin_jax.batch import zonemap
+    from flatspin_jax.batch.sweep import run_sweep
     from flatspin_jax.batch.taylor import classify_batch
     from flatspin_jax.physics.body import Spacecraft
     from flatspin_jax.physics.states import flat_spin
@@ -234,18 +236,17 @@ def main(argv=None):
           f"{same}", flush=True)
 
     # (b') the CLI's own split of the same work, on the engine: run_sweep's strided chunks
-    # (flatspin_jax.batch.sweep, chunk_size 16384) and zonemap's padding of the extended
-    # cells to a power of two >= 256 (copies of the last one)
-    n_chunks = -(-len(cells) // 16384)
+    # (flatspin_jax.batch.sweep, its default chunk_size) and the extended cells as they are
+    # (the engine pads every batch to its size bucket itself)
+    chunk = inspect.signature(run_sweep).parameters["chunk_size"].default
+    n_chunks = -(-len(cells) // chunk)
     _, eng_chunks = timed(lambda: [classify_batch(craft, w0, cells[i::n_chunks], t_end=t_end)
                                    for i in range(n_chunks)])
     eng_pad = 0.0
     if ext.size:
-        size = max(256, 1 << (ext.size - 1).bit_length())
-        rows = np.concatenate([cells[ext], np.repeat(cells[ext[-1:]], size - ext.size, axis=0)])
-        _, eng_pad = timed(lambda: classify_batch(craft, w0, rows, t_end=zonemap.T_CAP))
-    print(f"(b') the CLI's split on the engine: {n_chunks} strided chunks {eng_chunks:.2f} s, "
-          f"extension padded to {size if ext.size else 0} cells {eng_pad:.2f} s = "
+        _, eng_pad = timed(lambda: classify_batch(craft, w0, cells[ext], t_end=zonemap.T_CAP))
+    print(f"(b') the CLI's split on the engine: {n_chunks} strided chunk(s) of <= {chunk} "
+          f"cells {eng_chunks:.2f} s, extension {ext.size} cells {eng_pad:.2f} s = "
           f"{eng_chunks + eng_pad:.2f} s", flush=True)
 
     # (c) heyoka (bench_zones' engine d), the t_end pass

@@ -486,7 +486,7 @@ def run_sweep(
     torques: ArrayLike,
     *,
     t_end: float = 200.0,
-    chunk_size: int = 16384,
+    chunk_size: int = 65536,
     out_dir: str | os.PathLike | None = None,
     resume: bool = True,
     progress: bool = False,
@@ -501,7 +501,10 @@ def run_sweep(
     leaves A, B, C of shape (N,) (a craft per cell).
 
     ``chunk_size``: the most cells per chunk (clipped to N, rounded up to a multiple of
-    the local device count; chunks are strided, module docstring); ``out_dir`` writes
+    the local device count; chunks are strided, module docstring). Each chunk ends with a
+    drain of its last lanes, so fewer chunks are faster: the default holds a 256^2 map in
+    one (measured, 2 cores, warm: 0.95-1.08 s against 1.06-1.31 s in 4 chunks of 16384;
+    peak memory: 454 MB for the 256^2 map's chunk, 438 MB for a 64^2 map). ``out_dir`` writes
     chunk files, ``results.csv`` and ``settings.json`` and, with ``resume=True``, reuses
     finished chunk files of the same settings; ``progress=True`` prints a progress line
     (cells, cells/s, ETA) on stderr. ``dtype``
