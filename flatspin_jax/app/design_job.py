@@ -111,6 +111,13 @@ class DesignConfig:
                 span = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
                 raise ValueError(f"{name} must be an integer {span}, got {v!r}")
 
+        def within(name, lo, hi, *, open_below=False, unit=""):
+            """``name`` in [lo, hi) (in (lo, hi) when ``open_below``)."""
+            v = number(name)
+            if not ((lo < v if open_below else lo <= v) and v < hi):
+                raise ValueError(f"{name} must be in {'(' if open_below else '['}{lo:g}, "
+                                 f"{hi:g}){unit}, got {getattr(self, name)!r}")
+
         def vec(name, n):
             v = getattr(self, name)
             if not isinstance(v, (tuple, list)) or len(v) != n or any(
@@ -129,22 +136,14 @@ class DesignConfig:
         if number("spin_rpm") == 0:
             raise ValueError("spin_rpm must be nonzero [rpm] (there is no flat spin at 0), "
                              "got 0")
-        if not 0 <= number("cone_deg") < 90:
-            raise ValueError(f"cone_deg must be in [0, 90), got {self.cone_deg!r}")
-        if not 0 < number("nu_max_deg") < 90:
-            raise ValueError(f"nu_max_deg must be in (0, 90), got {self.nu_max_deg!r}")
-        if not 0 <= number("robust_spread") < 0.5:
-            raise ValueError(f"robust_spread must be in [0, 0.5), got {self.robust_spread!r}")
-        if not 0 <= number("robust_nutation_deg") < 90:
-            raise ValueError(f"robust_nutation_deg must be in [0, 90), got "
-                             f"{self.robust_nutation_deg!r}")
+        within("cone_deg", 0, 90)
+        within("nu_max_deg", 0, 90, open_below=True)
+        within("robust_spread", 0, 0.5)
+        within("robust_nutation_deg", 0, 90)
         integer("robust_samples", 1)
         integer("mc_samples", 0, 1_000_000)
-        if not 0 <= number("mc_thrust_sigma") < 0.3:
-            raise ValueError(f"mc_thrust_sigma must be in [0, 0.3), got {self.mc_thrust_sigma!r}")
-        if not 0 <= number("mc_misalignment_deg") < 10:
-            raise ValueError(f"mc_misalignment_deg must be in [0, 10) deg, got "
-                             f"{self.mc_misalignment_deg!r}")
+        within("mc_thrust_sigma", 0, 0.3)
+        within("mc_misalignment_deg", 0, 10, unit=" deg")
         integer("seed", 0)
         integer("search_starts", 1)
         integer("search_steps", 1)

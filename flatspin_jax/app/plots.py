@@ -40,6 +40,15 @@ def agg_pyplot():
     return plt
 
 
+def _map_craft_and_state(m, label):
+    """The craft ("A, B, C = ... kg m^2", empty when the map's settings do not name the
+    inertias) and the initial state (``label``, or the flat spin in rpm) of a zone or
+    residual map, for its title."""
+    inertia = m.settings.get("inertia")
+    body = ("A, B, C = {:g}, {:g}, {:g} kg m$^2$".format(*inertia) if inertia else "")
+    return body, label or f"flat spin {rad_s_to_rpm(float(m.Omega0)):g} rpm"
+
+
 def _finish(fig, path, *, dpi=120, close=False):
     """Lay out ``fig`` and save it as a PNG when ``path`` is given (then close it if
     ``close``: the studies' figures are written, not shown); returns it."""
@@ -235,10 +244,7 @@ def plot_zone_map(zmap, *, title: str | None = None, path=None, circles=(10.0, 1
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=1,
               fontsize=8, frameon=False)
     if title is None:
-        inertia = zmap.settings.get("inertia")
-        rpm = rad_s_to_rpm(float(zmap.Omega0))
-        body = ("A, B, C = {:g}, {:g}, {:g} kg m$^2$".format(*inertia) if inertia else "")
-        state = label or f"flat spin {rpm:g} rpm"
+        body, state = _map_craft_and_state(zmap, label)
         title = (f"Zones of motion under an equatorial torque (001 Fig. 2)\n{body}; {state}; "
                  f"t$_{{end}}$ = {zmap.t_end:g} s; {Z.shape[0]} x {Z.shape[1]} cells")
     ax.set_title(title, fontsize=10, pad=34)
@@ -396,10 +402,7 @@ def plot_residual_map(rmap, *, title: str | None = None, path=None, label: str |
     fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8, frameon=False,
                bbox_to_anchor=(0.51, 0.0), handlelength=1.6, columnspacing=1.2)
     if title is None:
-        inertia = rmap.settings.get("inertia")
-        rpm = rad_s_to_rpm(float(rmap.Omega0))
-        body = ("A, B, C = {:g}, {:g}, {:g} kg m$^2$".format(*inertia) if inertia else "")
-        state = label or f"flat spin {rpm:g} rpm"
+        body, state = _map_craft_and_state(rmap, label)
         title = (f"Residual map: converged $\\Delta E_{{max}}(\\infty)$ and $t_{{sep}}$ over "
                  f"the equatorial torques\n{body}; {state}; classes at t$_{{end}}$ = "
                  f"{rmap.t_end:g} s, residual horizons up to {rmap.residual_cap:g} s; "

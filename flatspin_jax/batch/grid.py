@@ -25,8 +25,8 @@ Units: inertias kg m^2, rates rad/s, torques N m, times s, energies N m.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import NamedTuple
 
 import jax
 import numpy as np
@@ -34,44 +34,38 @@ import numpy as np
 from ..physics.body import Spacecraft
 from ..recovery.classify import FAST_RECOVERY
 from ..recovery.evaluate import as_inertia
-from .taylor import residual_batch
+from .taylor import TaylorResidual, residual_batch
 
 __all__ = ["GridEvaluation", "grid_evaluation"]
 
 
-class GridEvaluation(NamedTuple):
+class GridEvaluation(TaylorResidual):
     """Result of :func:`grid_evaluation`: numpy arrays with the batch shape.
 
-    ``dE_max_final`` dE_max(inf) [N m] (the window estimate at ``t_end``) and its error
-    bound ``dE_max_final_bound`` [N m] (:mod:`flatspin_jax.recovery.converge`); ``t_sep``
-    [s] the separatrix crossing; ``t_first_min_w1``, ``t_second_min_w1`` [s] the first
-    two w1 minima *before the crossing* (NaN after it: the engine counts them up to the
-    crossing, all that the motion rule reads); ``t_w3_zero``, ``t_w2_zero``, ``t_s`` [s]
-    the events after it (001 Table 1); NaN wherever the event did not occur within
-    ``t_end`` (every one of them without a crossing). ``code`` the motion code of
-    :mod:`flatspin_jax.recovery.classify` (-1 ``unfinished`` where ``ok`` is False: the
-    engine's step budget ran out), ``fast`` (``code == FAST_RECOVERY``), ``torque``
-    (..., 3) [N m] the torques evaluated, ``n_steps`` the Taylor steps per case.
+    The engine's :class:`~flatspin_jax.batch.taylor.TaylorResidual` at the fixed horizon
+    ``t_end`` (so ``t_end_used`` = ``t_end``): ``dE_max_final`` dE_max(inf) [N m] (the
+    window estimate at ``t_end``) and its error bound ``dE_max_final_bound`` [N m]
+    (:mod:`flatspin_jax.recovery.converge`); ``t_sep`` [s] the separatrix crossing;
+    ``t_first_min_w1``, ``t_second_min_w1`` [s] the first two w1 minima *before the
+    crossing* (NaN after it: the engine counts them up to the crossing, all that the motion
+    rule reads); ``t_w3_zero``, ``t_w2_zero``, ``t_s`` [s] the events after it (001 Table
+    1); NaN wherever the event did not occur within ``t_end`` (every one of them without a
+    crossing); ``ok`` (False where the engine's step budget ran out) and ``n_steps`` (the
+    Taylor steps per case). Added here: ``torque`` (..., 3) [N m] the torques evaluated,
+    ``code`` (= ``motion``) the motion code of :mod:`flatspin_jax.recovery.classify` (-1
+    ``unfinished`` where ``ok`` is False) and ``fast`` (``code == FAST_RECOVERY``), the
+    names the diffrax evaluator's :class:`~flatspin_jax.recovery.evaluate.Evaluation` uses.
     """
 
-    dE_max_final: np.ndarray
-    dE_max_final_bound: np.ndarray
-    t_sep: np.ndarray
-    t_first_min_w1: np.ndarray
-    t_second_min_w1: np.ndarray
-    t_w3_zero: np.ndarray
-    t_w2_zero: np.ndarray
-    t_s: np.ndarray
-    code: np.ndarray
-    fast: np.ndarray
     torque: np.ndarray
-    ok: np.ndarray
-    n_steps: np.ndarray
 
     @property
-    def recovered(self) -> np.ndarray:
-        """A separatrix crossing within ``t_end``."""
-        return np.isfinite(self.t_sep)
+    def code(self) -> np.ndarray:
+        return self.motion
+
+    @property
+    def fast(self) -> np.ndarray:
+        return self.motion == FAST_RECOVERY
 
     def take(self, i):
         """Case(s) ``i`` (an index or index array into the leading axis)."""
@@ -133,11 +127,6 @@ def grid_evaluation(craft, omega0, torque, *, t_end: float = 200.0) -> GridEvalu
     def back(v):
         return np.asarray(v).reshape(shape + np.shape(v)[1:])
 
-    code = back(r.motion)
-    return GridEvaluation(
-        dE_max_final=back(r.dE_max_final), dE_max_final_bound=back(r.dE_max_final_bound),
-        t_sep=back(r.t_sep), t_first_min_w1=back(r.t_first_min_w1),
-        t_second_min_w1=back(r.t_second_min_w1), t_w3_zero=back(r.t_w3_zero),
-        t_w2_zero=back(r.t_w2_zero), t_s=back(r.t_s), code=code,
-        fast=code == FAST_RECOVERY, torque=back(torques), ok=back(r.ok),
-        n_steps=back(r.n_steps))
+    r = jax.tree.map(back, r)
+    return GridEvaluation(**{f.name: getattr(r, f.name) for f in dataclasses.fields(r)},
+                          torque=back(torques))

@@ -50,14 +50,14 @@ from ..recovery.events import find_event
 from ..recovery.simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
 from .adam import FORWARD, AdamOptions, forward_grad, projected_adam
 from .thruster import (
-    Placement,
+    answer_fields,
     check_count,
     check_inputs,
-    cone_deg,
-    cone_grid,
+    check_search,
     pick_starts,
     placement_torques,
     project_placement,
+    search_grid,
 )
 
 __all__ = ["BurnMetrics", "burn_metrics", "evaluate_burns", "burn_trajectory", "BurnResult",
@@ -282,17 +282,9 @@ def burn_search(
     w0 = check_inputs(craft, omega0, thruster, face, t_end)
     if not (isinstance(nu_max_deg, (int, float)) and 0.0 < nu_max_deg < 90.0):
         raise ValueError(f"nu_max_deg must be in (0, 90) deg, got {nu_max_deg!r}")
-    check_count("n_grid", n_grid, 2)
-    check_count("n_starts", n_starts, 1)
-    check_count("max_steps", max_steps, 1)
-    if not (tol_deg > 0 and learning_rate > 0):
-        raise ValueError(f"need tol_deg > 0 and learning_rate > 0, got {tol_deg!r}, "
-                         f"{learning_rate!r}")
+    check_search(n_grid, n_starts, max_steps, tol_deg, learning_rate)
     nu_max = math.radians(nu_max_deg)
-    place = Placement(thruster, face)
-    c = cone_deg(thruster)
-    pts = cone_grid(c, n_grid)
-    xs = place.x_of(pts, place.start_uv)
+    place, c, pts, xs = search_grid(thruster, face, n_grid)
     grid, T_grid = _evaluate(craft, w0, place, xs, nu_max, t_end)
     t_grid = np.where(np.isfinite(grid.t_off), grid.t_off, np.inf)
     if not np.any(np.isfinite(t_grid)):
@@ -317,13 +309,9 @@ def burn_search(
         x_best, rec, T_best = run.x[j], jax.tree.map(lambda v: v[j], fin), T_fin[j]
     else:  # a jump took every start to a worse piece: keep the grid point
         x_best, rec, T_best = xs[ig], jax.tree.map(lambda v: v[ig], grid), T_grid[ig]
-    xb = jnp.asarray(x_best)
-    uv = place.uv(xb)
     t_off = float(rec.t_off)
     return BurnResult(
-        tilt_deg=(float(x_best[0]), float(x_best[1])),
-        direction=tuple(float(v) for v in thruster.direction(jnp.deg2rad(xb[:2]))),
-        position=tuple(float(v) for v in place.position(xb)),
+        **answer_fields(thruster, place, x_best, x0, run),
         torque=tuple(float(v) for v in T_best),
         t_off=t_off,
         propellant_kg=float(thruster.force) * t_off / (float(thruster.isp) * G0),
@@ -331,12 +319,7 @@ def burn_search(
         sep_margin=float(rec.sep_margin),
         t_sep=float(rec.t_sep),
         spin_rate_x_rpm=float(rec.w1_at_off) * 60.0 / (2.0 * math.pi),
-        converged=bool(run.converged),
-        steps=int(run.steps),
-        starts_deg=[(float(x[0]), float(x[1])) for x in x0],
-        finals_deg=[(float(x[0]), float(x[1])) for x in run.x],
         finals_t_off=[float(v) for v in fin.t_off],
-        uv_m=None if uv is None else (float(uv[0]), float(uv[1])),
         grid_best_t_off=float(t_grid[ig]),
         nu_max_deg=float(nu_max_deg),
     )

@@ -59,7 +59,14 @@ from ..physics.body import Spacecraft
 from ..physics.torque import polar_torque
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES
 from .adam import AdamOptions, clip_to_box, projected_adam
-from .residual import polar_data, polar_loss, polar_torques, runs
+from .residual import (
+    check_alpha_grid,
+    check_state,
+    polar_data,
+    polar_loss,
+    polar_torques,
+    runs,
+)
 
 __all__ = ["ParetoResult", "pareto_front", "non_dominated", "polar_metrics"]
 
@@ -283,14 +290,8 @@ def pareto_front(
     """
     from ..analytic.minor_axis import critical_torque
 
-    w0 = jnp.asarray(omega0, dtype=jnp.result_type(float))
-    if w0.shape != (3,):
-        raise ValueError(f"omega0 needs 3 components [rad/s], got shape {w0.shape}")
-    lo_a, hi_a = (float(v) for v in alpha_range_deg)
-    if not (math.isfinite(lo_a) and math.isfinite(hi_a) and lo_a < hi_a):
-        raise ValueError(f"alpha_range_deg must be an increasing pair, got {alpha_range_deg!r}")
-    if not (isinstance(n_alpha, int) and n_alpha >= 3):
-        raise ValueError(f"n_alpha must be an integer >= 3, got {n_alpha!r}")
+    w0 = check_state(omega0)
+    lo_a, hi_a = check_alpha_grid(alpha_range_deg, n_alpha)
     if not (max_starts >= 1 and max_steps >= 1 and tol_deg > 0 and boundary_tol_deg > 0):
         raise ValueError("need max_starts >= 1, max_steps >= 1, tol_deg > 0, boundary_tol_deg > 0")
     if magnitudes is None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -47,6 +48,32 @@ class ResidualResult(NamedTuple):
     finals_deg: list[float]
     finals_dE: list[float]
     fast_intervals_deg: list[tuple[float, float]]
+
+
+def check_magnitude(magnitude) -> None:
+    """Validate a torque magnitude |T| [N m]: a positive finite number."""
+    if not (isinstance(magnitude, (int, float)) and math.isfinite(magnitude) and magnitude > 0):
+        raise ValueError(f"torque magnitude must be a positive number [N m], got {magnitude!r}")
+
+
+def check_alpha_grid(alpha_range_deg, n_alpha) -> tuple[float, float]:
+    """Validate the grid of directions alpha [deg] of a polar search: an increasing finite
+    pair (lo, hi), returned as floats, and ``n_alpha`` >= 3 points."""
+    lo_a, hi_a = (float(v) for v in alpha_range_deg)
+    if not (math.isfinite(lo_a) and math.isfinite(hi_a) and lo_a < hi_a):
+        raise ValueError(f"alpha_range_deg must be an increasing pair, got {alpha_range_deg!r}")
+    if not (isinstance(n_alpha, int) and n_alpha >= 3):
+        raise ValueError(f"n_alpha must be an integer >= 3, got {n_alpha!r}")
+    return lo_a, hi_a
+
+
+def check_state(omega0) -> jax.Array:
+    """``omega0`` [rad/s] as a (3,) array of the default float type; ValueError on
+    another shape."""
+    w0 = jnp.asarray(omega0, dtype=jnp.result_type(float))
+    if w0.shape != (3,):
+        raise ValueError(f"omega0 needs 3 components [rad/s], got shape {w0.shape}")
+    return w0
 
 
 def polar_torques(magnitude, alpha_deg) -> np.ndarray:
@@ -116,8 +143,7 @@ def residual_search(
 ) -> ResidualResult:
     """Minimise dE_max(inf) [N m] over the direction -alpha [deg] at |T| = ``magnitude``
     [N m], subject to a fast recovery (module docstring)."""
-    if not (isinstance(magnitude, (int, float)) and math.isfinite(magnitude) and magnitude > 0):
-        raise ValueError(f"torque magnitude must be a positive number [N m], got {magnitude!r}")
+    check_magnitude(magnitude)
     intervals = fast_intervals(craft, omega0, magnitude, n=46, t_end=t_end)
     if not intervals:
         raise ValueError(f"no fast-recovery direction at |T| = {magnitude} N m")

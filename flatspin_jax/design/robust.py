@@ -41,7 +41,7 @@ from ..physics.units import rpm_to_rad_s
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, motion_code
 from ..recovery.evaluate import as_inertia
 from ..recovery.events import recovery_metrics
-from .residual import polar_torques, runs
+from .residual import check_alpha_grid, check_magnitude, check_state, polar_torques, runs
 
 __all__ = ["UncertaintySamples", "uncertainty_samples", "RobustValue", "robust_objective",
            "RobustDesign", "RobustResult", "RobustPoint", "judge", "robust_compass",
@@ -344,18 +344,11 @@ def robust_search(
     :func:`robust_compass` (``step_deg`` down to ``tol_deg``) started at the best
     feasible point of an ``n_alpha`` grid over ``alpha_range_deg``.
     """
-    if not (isinstance(magnitude, (int, float)) and math.isfinite(magnitude) and magnitude > 0):
-        raise ValueError(f"torque magnitude must be a positive number [N m], got {magnitude!r}")
+    check_magnitude(magnitude)
     if mode not in _MODES:
         raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
-    lo_a, hi_a = (float(v) for v in alpha_range_deg)
-    if not (math.isfinite(lo_a) and math.isfinite(hi_a) and lo_a < hi_a):
-        raise ValueError(f"alpha_range_deg must be an increasing pair, got {alpha_range_deg!r}")
-    if not (isinstance(n_alpha, int) and n_alpha >= 3):
-        raise ValueError(f"n_alpha must be an integer >= 3, got {n_alpha!r}")
-    w0 = jnp.asarray(omega0, dtype=jnp.result_type(float))
-    if w0.shape != (3,):
-        raise ValueError(f"omega0 needs 3 components [rad/s], got shape {w0.shape}")
+    lo_a, hi_a = check_alpha_grid(alpha_range_deg, n_alpha)
+    w0 = check_state(omega0)
     if samples is None:
         samples = uncertainty_samples(craft, n_samples, spread=spread, nutation_deg=nutation_deg,
                                       seed=seed, H0=float(jnp.sqrt(h_squared(craft, w0))))

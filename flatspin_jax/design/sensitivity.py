@@ -82,6 +82,14 @@ def _entry(derivative: float, scale: float, value: float) -> dict:
             "elasticity": derivative * scale / value if ok else math.nan}
 
 
+def _elasticity_table(derivatives: dict, scales: dict, values: dict) -> dict:
+    """``{metric: {parameter: _entry(dy/dx, scale of x, y)}}`` from ``derivatives``
+    ``{metric: {parameter: dy/dx}}``, the parameters' ``scales`` and the metrics' ``values``
+    (plain floats)."""
+    return {name: {p: _entry(float(dv), scales[p], float(values[name])) for p, dv in d.items()}
+            for name, d in derivatives.items()}
+
+
 def critical_torque_of(theta):
     """T1* [N m] as a function of theta = (A, B, C, Omega0) (000 eqs. 25-27)."""
     craft = Spacecraft(theta[0], theta[1], theta[2])
@@ -157,21 +165,13 @@ def sensitivity_table(craft: Spacecraft, Omega0, torque, *, t_end: float = 200.0
         d["elevation"] = polar[2] * deg
         return d
 
-    table: dict = {}
-    for j, name in enumerate(METRICS):
-        grad7 = np.concatenate([ts_jac, np.zeros(3)]) if name == "T1_star" else jac[j - 1]
-        yv = float(values[name])
-        out = {}
-        for p, dv in row(grad7).items():
-            dv = float(dv)
-            if p in ("alpha", "elevation"):
-                scale = 1.0
-            elif p in ("T1", "T2", "T3"):
-                scale = mag
-            else:
-                scale = float(params[p])
-            out[p] = _entry(dv, scale, yv)
-        table[name] = out
+    # The scales of _LEGEND: (dy/d deg) / y for the angles (row() gives per-degree
+    # derivatives), |T| for each T_i, so that a zero component still gets a finite value.
+    scales = {p: 1.0 if p in ("alpha", "elevation") else mag if p in ("T1", "T2", "T3")
+              else float(params[p]) for p in PARAMETERS}
+    derivatives = {name: row(np.concatenate([ts_jac, np.zeros(3)]) if name == "T1_star"
+                             else jac[j - 1]) for j, name in enumerate(METRICS)}
+    table = _elasticity_table(derivatives, scales, values)
     table["_values"] = {**{k: float(v) for k, v in values.items()},
                         **{k: float(v) for k, v in params.items()}}
     table["_units"] = dict(_UNITS)
@@ -274,20 +274,14 @@ def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
               "tilt_a": math.degrees(tilt[0]), "tilt_b": math.degrees(tilt[1]),
               "r_x": r[0], "r_y": r[1], "r_z": r[2]}
 
-    table: dict = {}
-    for j, name in enumerate(THRUSTER_METRICS):
-        yv = values[name]
-        out = {}
-        for k, p in enumerate(THRUSTER_PARAMETERS):
-            dv = float(jac[j, k])
-            if p in ("tilt_a", "tilt_b"):
-                dv, scale = dv * deg, 1.0  # per degree
-            elif p in ("r_x", "r_y", "r_z"):
-                scale = r_norm
-            else:
-                scale = float(params[p])
-            out[p] = _entry(dv, scale, yv)
-        table[name] = out
+    # The scales of _THRUSTER_LEGEND: (dy/d deg) / y for the tilts (jac is per radian), |r|
+    # for each r_i, so that a zero component still gets a finite value.
+    scales = {p: 1.0 if p in ("tilt_a", "tilt_b") else r_norm if p in ("r_x", "r_y", "r_z")
+              else float(params[p]) for p in THRUSTER_PARAMETERS}
+    derivatives = {name: {p: float(jac[j, k]) * (deg if p in ("tilt_a", "tilt_b") else 1.0)
+                          for k, p in enumerate(THRUSTER_PARAMETERS)}
+                   for j, name in enumerate(THRUSTER_METRICS)}
+    table = _elasticity_table(derivatives, scales, values)
     table["_values"] = {**values, **{k: float(v) for k, v in params.items()},
                         "T1": float(T[0]), "T2": float(T[1]), "T3": float(T[2])}
     table["_units"] = dict(_THRUSTER_UNITS)

@@ -130,6 +130,17 @@ def check_count(name, value, minimum):
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
+def check_search(n_grid, n_starts, max_steps, tol_deg, learning_rate):
+    """Validate the settings of a cone search: grid size, starts, Adam steps, the
+    convergence tolerance [deg] and the first step [deg]."""
+    check_count("n_grid", n_grid, 2)
+    check_count("n_starts", n_starts, 1)
+    check_count("max_steps", max_steps, 1)
+    if not (tol_deg > 0 and learning_rate > 0):
+        raise ValueError(f"need tol_deg > 0 and learning_rate > 0, got {tol_deg!r}, "
+                         f"{learning_rate!r}")
+
+
 def cone_deg(thruster: Thruster) -> float:
     """Mounting cone half-angle [deg]."""
     return float(np.rad2deg(float(thruster.cone_half_angle)))
@@ -216,6 +227,34 @@ class Placement(eqx.Module):
         s = self.scale
         uv = self.face.project(x[2:4] * s)
         return jnp.concatenate([tilt, jnp.where(s > 0, uv / jnp.where(s > 0, s, 1.0), 0.0)])
+
+
+def search_grid(thruster: Thruster, face: Face | None, n_grid: int):
+    """The start grid of a cone search: (placement, cone half-angle c [deg], the tilts
+    (m, 2) [deg] of the n_grid x n_grid grid inside the cone, their search vectors (m, p)
+    with the face offset at the thruster's own position)."""
+    place = Placement(thruster, face)
+    c = cone_deg(thruster)
+    pts = cone_grid(c, n_grid)
+    return place, c, pts, place.x_of(pts, place.start_uv)
+
+
+def answer_fields(thruster: Thruster, placement: Placement, x_best, x0, run) -> dict:
+    """The fields a cone search's result reports of its answer ``x_best`` (p,) and of the
+    Adam ``run`` from the starts ``x0`` (n, p): tilt_deg, direction, position [m], uv_m
+    [m] (None without a face), converged, steps, starts_deg, finals_deg (tilts in deg)."""
+    xb = jnp.asarray(x_best)
+    uv = placement.uv(xb)
+    return dict(
+        tilt_deg=(float(x_best[0]), float(x_best[1])),
+        direction=tuple(float(v) for v in thruster.direction(jnp.deg2rad(xb[:2]))),
+        position=tuple(float(v) for v in placement.position(xb)),
+        uv_m=None if uv is None else (float(uv[0]), float(uv[1])),
+        converged=bool(run.converged),
+        steps=int(run.steps),
+        starts_deg=[(float(x[0]), float(x[1])) for x in x0],
+        finals_deg=[(float(x[0]), float(x[1])) for x in run.x],
+    )
 
 
 # -- evaluation -----------------------------------------------------------------------------
@@ -371,16 +410,8 @@ def thruster_search(
     if decay is None:
         decay = 0.93 if face is None else 0.96
     w0 = check_inputs(craft, omega0, thruster, face, t_end)
-    check_count("n_grid", n_grid, 2)
-    check_count("n_starts", n_starts, 1)
-    check_count("max_steps", max_steps, 1)
-    if not (tol_deg > 0 and learning_rate > 0):
-        raise ValueError(f"need tol_deg > 0 and learning_rate > 0, got {tol_deg!r}, "
-                         f"{learning_rate!r}")
-    place = Placement(thruster, face)
-    c = cone_deg(thruster)
-    pts = cone_grid(c, n_grid)
-    xs = place.x_of(pts, place.start_uv)
+    check_search(n_grid, n_starts, max_steps, tol_deg, learning_rate)
+    place, c, pts, xs = search_grid(thruster, face, n_grid)
     grid = grid_placements(craft, w0, place, xs, t_end)
     fast = grid.fast & np.isfinite(grid.dE_max_final)
     if not np.any(fast):
@@ -419,24 +450,15 @@ def thruster_search(
     else:  # the refinement never beat the grid: keep the grid point (with its margin)
         x_best = xs[ig]
         rec = evaluate_placements(craft, w0, place, xs[ig:ig + 1], t_end, margins=True).take(0)
-    xb = jnp.asarray(x_best)
-    uv = place.uv(xb)
     return ThrusterResult(
-        tilt_deg=(float(x_best[0]), float(x_best[1])),
-        direction=tuple(float(v) for v in thruster.direction(jnp.deg2rad(xb[:2]))),
-        position=tuple(float(v) for v in place.position(xb)),
+        **answer_fields(thruster, place, x_best, x0, run),
         torque=tuple(float(v) for v in rec.torque),
         dE_max_final=float(rec.dE_max_final),
         t_sep=float(rec.t_sep),
         motion=MOTION_NAMES[int(rec.code)],
         fast_margin=float(rec.fast_margin),
-        converged=bool(run.converged),
-        steps=int(run.steps),
-        starts_deg=[(float(x[0]), float(x[1])) for x in x0],
-        finals_deg=[(float(x[0]), float(x[1])) for x in run.x],
         finals_dE=[float(v) if f else math.nan for v, f in zip(fin.dE_max_final, fin_fast,
                                                                  strict=True)],
-        uv_m=None if uv is None else (float(uv[0]), float(uv[1])),
         grid_best_dE=float(dE_grid[ig]),
         evaluation=rec,
     )
