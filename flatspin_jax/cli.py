@@ -400,18 +400,15 @@ def cache_dir() -> str:
     return os.path.join(base, "flatspin_jax")
 
 
-#: The folder of the exported programs (app/aot.py): the cache folder while the cache is
-#: on (set by :func:`_setup_jax`), else None.
-_EXPORT_DIR: str | None = None
-
-
 def _setup_jax(use_cache: bool = True):
     # The CLI owns its process, so it may choose the precision (float64 to match the
-    # papers) and keep compiled programs on disk: most of a run's time is compilation.
+    # papers) and keep compiled programs on disk: most of a run's time is compilation,
+    # and for the large programs tracing and lowering too (flatspin_jax/programs.py).
     import jax
 
-    global _EXPORT_DIR
-    _EXPORT_DIR = None
+    from . import programs
+
+    programs.use_folder(None)
     jax.config.update("jax_enable_x64", True)
     if use_cache and os.environ.get("FLATSPIN_NO_CACHE", "") not in ("1", "true", "yes"):
         try:
@@ -419,7 +416,7 @@ def _setup_jax(use_cache: bool = True):
             os.makedirs(path, exist_ok=True)
         except OSError:  # a read-only home: run without the cache
             return
-        _EXPORT_DIR = path
+        programs.use_folder(path)
         jax.config.update("jax_compilation_cache_dir", path)
         # Cache every entry: the small ones (jitted helpers, a few ms each to compile)
         # add up over a run, and loading them is faster than compiling them again.
@@ -576,31 +573,26 @@ def _options_for(t_end: float):
 PLOT_SAMPLES = 6000
 
 
-def _simulate_program(t_end: float, samples: int):
-    """The solve, its metrics and class (and ``samples`` rates over [0, t_end]) as one
-    function of (inertia, omega0, torque) arrays: one exported program (app/aot.py)."""
-    options = _options_for(t_end)
+def _simulate_program(inertia, omega0, torque, t_end: float, samples: int):
+    """The solve, its metrics and class (and ``samples`` rates over [0, t_end]) of
+    (inertia, omega0, torque) arrays as one program (flatspin_jax/programs.py)."""
+    import jax
+    import jax.numpy as jnp
 
-    def run(inertia, omega0, torque):
-        import jax
-        import jax.numpy as jnp
+    from .physics.body import Spacecraft
+    from .recovery.classify import motion_code
+    from .recovery.events import metrics_from_trajectory
+    from .recovery.simulate import simulate
 
-        from .physics.body import Spacecraft
-        from .recovery.classify import motion_code
-        from .recovery.events import metrics_from_trajectory
-        from .recovery.simulate import simulate
-
-        craft = Spacecraft(inertia[0], inertia[1], inertia[2])
-        traj = simulate(craft, omega0, torque, t_end=t_end, options=options)
-        m = metrics_from_trajectory(craft, traj)
-        out = {"metrics": {f.name: getattr(m, f.name) for f in dataclasses.fields(m)},
-               "code": motion_code(m), "ok": traj.ok}
-        if samples:
-            ts = jnp.linspace(0.0, t_end, samples)
-            out["curve"] = (ts, jax.vmap(traj.evaluate)(ts))
-        return out
-
-    return run
+    craft = Spacecraft(inertia[0], inertia[1], inertia[2])
+    traj = simulate(craft, omega0, torque, t_end=t_end, options=_options_for(t_end))
+    m = metrics_from_trajectory(craft, traj)
+    out = {"metrics": {f.name: getattr(m, f.name) for f in dataclasses.fields(m)},
+           "code": motion_code(m), "ok": traj.ok}
+    if samples:
+        ts = jnp.linspace(0.0, t_end, samples)
+        out["curve"] = (ts, jax.vmap(traj.evaluate)(ts))
+    return out
 
 
 def simulate_report(craft, omega0, torque, t_end: float, *, samples: int = 0):
@@ -608,16 +600,14 @@ def simulate_report(craft, omega0, torque, t_end: float, *, samples: int = 0):
     [rad/s]) at ``samples`` uniform times over [0, t_end] (None for ``samples`` = 0)."""
     import numpy as np
 
-    from .app.aot import exported_call
+    from . import programs
     from .recovery.classify import MOTION_NAMES
     from .recovery.events import RecoveryMetrics
 
     t0 = time.perf_counter()
     args = (np.asarray([craft.A, craft.B, craft.C], float), np.asarray(omega0, float),
             np.asarray(torque, float))
-    name = f"simulate-t{float(t_end)!r}-s{int(samples)}"
-    out = exported_call(name, _simulate_program(float(t_end), int(samples)), args,
-                        _EXPORT_DIR)
+    out = programs.call("simulate", _simulate_program, *args, float(t_end), int(samples))
     m = RecoveryMetrics(**{k: np.asarray(v) for k, v in out["metrics"].items()})
     elapsed = time.perf_counter() - t0
     if not bool(out["ok"]):

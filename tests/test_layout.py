@@ -2,7 +2,8 @@
 crosses a module boundary, and the public API of ``import flatspin_jax as fs`` stays.
 
 Layers, top to bottom (README.md, "Layout"): cli > reproduce > app > design > batch >
-recovery > analytic > physics. A module may import from its own layer or any layer below.
+recovery > analytic > physics > programs (the compiled-program store, which imports nothing
+of the package). A module may import from its own layer or any layer below.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ import pathlib
 import pytest
 
 PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "flatspin_jax"
-LAYERS = ["physics", "analytic", "recovery", "batch", "design", "app", "reproduce", "cli"]
+LAYERS = ["programs", "physics", "analytic", "recovery", "batch", "design", "app", "reproduce",
+          "cli"]
 
 
 def _layer(module: str) -> int | None:

@@ -137,6 +137,7 @@ import numpy as np
 from jax import lax
 from jaxtyping import ArrayLike
 
+from .. import programs
 from ..physics.body import Spacecraft
 from ..recovery.classify import motion_code_of
 from ..recovery.converge import (
@@ -716,6 +717,13 @@ def _lanes_jit(m1c, m2c, m3c, w0, k, t_end, tp=None, n_live=None, *, order, tol,
     return out, it[None]
 
 
+def _lanes_program(m1c, m2c, m3c, w0, k, t_end, tp, n_live, kw):
+    """:func:`_lanes_jit` with its static options ``kw`` (a dict of ints and floats) as an
+    argument: the one-device batch, compiled through flatspin_jax/programs.py (a command
+    keeps it on disk; the options are in the program's key)."""
+    return _lanes_jit(m1c, m2c, m3c, w0, k, t_end, tp, n_live, **kw)
+
+
 # -- event location inside a saved step ----------------------------------------------------
 
 
@@ -1211,7 +1219,8 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
         tp.update({key: jnp.asarray(v, dtype) for key, v in tail.items()})
     live = put(n_live)
     if nd == 1:
-        out, _ = _lanes_jit(*cols, w0_arg, k_arg, te, tp, live, **kw)
+        out, _ = programs.call("taylor_lanes", _lanes_program, *cols, w0_arg, k_arg, te, tp,
+                               live, kw)
     else:
         f = _sharded(mesh, kw, w0 is None, kc is not None, tp is not None,
                      inertia.ndim == 2)

@@ -12,7 +12,9 @@ with the decay).
 Compiled once: the step is a module-level jitted function whose static arguments are
 ``loss``, ``project`` and the :class:`AdamOptions`; pass module-level functions (not
 closures) with their arrays in ``lane`` / ``data``, and a second search of the same kind
-reuses the compiled step instead of tracing it again.
+reuses the compiled step instead of tracing it again. The step runs through
+:func:`flatspin_jax.programs.call` (``equinox.filter_jit`` unless a command keeps its
+programs on disk, which module-level functions allow).
 
 Convergence: every lane moves less than ``tol`` (max norm, in x's units) in one step, or
 ``max_steps``. Lanes whose loss is not finite (e.g. no recovery) keep their point: their
@@ -37,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .. import programs
 from ..recovery.simulate import SolverOptions
 
 __all__ = ["AdamOptions", "AdamRun", "projected_adam", "FORWARD", "forward_grad",
@@ -115,8 +118,8 @@ def clip_to_box(x, lane, data):
     return jnp.clip(x, lane["lo"], lane["hi"])
 
 
-@eqx.filter_jit
 def _step(loss, project, guarded, hyper, x, state, lanes, data, scale, best_x, best_v):
+    """One projected Adam step of every lane (compiled through flatspin_jax.programs)."""
     key = getattr(loss, "__qualname__", repr(loss))
     _TRACES[key] = _TRACES.get(key, 0) + 1  # runs at trace time only
     opt = _optimizer(hyper)
@@ -185,9 +188,9 @@ def projected_adam(
     converged, n, history = False, 0, []
     val = None
     for n in range(1, int(opts.max_steps) + 1):
-        x_new, state, scale, best_x, best_v, val = _step(loss, project, opts.jump is not None,
-                                                         hyper, x, state, lanes, data,
-                                                         scale, best_x, best_v)
+        x_new, state, scale, best_x, best_v, val = programs.call(
+            "adam_step", _step, loss, project, opts.jump is not None, hyper, x, state, lanes,
+            data, scale, best_x, best_v)
         moved = np.max(np.abs(np.asarray(x_new - x)), axis=1)
         x = x_new
         history.append(np.asarray(val))

@@ -34,6 +34,7 @@ of all (never worse than the best grid point).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -204,11 +205,12 @@ class BurnResult(NamedTuple):
     nu_max_deg: float
 
 
-@eqx.filter_jit
 def _burn_kernel(batch, nu_max, t_end, options):
     def one(inertia, omega0, torque):
         craft = Spacecraft(inertia[0], inertia[1], inertia[2])
-        return _burn_metrics(craft, omega0, torque, nu_max, t_end, options)
+        m = _burn_metrics(craft, omega0, torque, nu_max, t_end, options)
+        # the fields, not the module: map_padded's programs return plain containers
+        return {f.name: getattr(m, f.name) for f in dataclasses.fields(m)}
 
     return jax.vmap(one)(*batch)
 
@@ -228,7 +230,7 @@ def evaluate_burns(craft, omega0, torque, *, nu_max, t_end=200.0, options=None) 
     cols = tuple(np.broadcast_to(v, shape + (3,)).reshape(n, 3) for v in cols)
     opts = EVALUATION_OPTIONS if options is None else options
     out = map_padded(_burn_kernel, cols, dynamic_scalar(nu_max), dynamic_scalar(t_end), opts)
-    return jax.tree.map(lambda v: v.reshape(shape + v.shape[1:]), out)
+    return BurnMetrics(**{k: v.reshape(shape + v.shape[1:]) for k, v in out.items()})
 
 
 def _evaluate(craft, omega0, placement, xs, nu_max, t_end):

@@ -346,7 +346,6 @@ def _constant_firing(craft, omega0, torque, nu_max, t_end, options):
     return off, code, y_off, sep, traj.ok
 
 
-@eqx.filter_jit
 def _constant_kernel(batch, inertia, omega0, nu_max, t_end):
     """:func:`_constant_firing` of a batch of torques (``recovery.evaluate.map_padded``):
     the cut-off t_off [s] (NaN: not reached or the solve failed), the motion code, the

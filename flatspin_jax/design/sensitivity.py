@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import programs
 from ..analytic.minor_axis import critical_torque
 from ..physics.body import Spacecraft
 from ..physics.torque import Thruster, thruster_torque, tilted_direction
@@ -107,7 +108,6 @@ def _metrics_of(theta, t_end):
                       r.w1_first_min])
 
 
-@jax.jit
 def _jacobians(theta, t_end):
     ts_val = critical_torque_of(theta[:4])
     ts_jac = jax.jacfwd(critical_torque_of)(theta[:4])
@@ -137,7 +137,9 @@ def sensitivity_table(craft: Spacecraft, Omega0, torque, *, t_end: float = 200.0
     if not (math.isfinite(float(Omega0)) and float(Omega0) > 0):
         raise ValueError(f"Omega0 must be a positive spin rate [rad/s], got {Omega0!r}")
     theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0), *T])
-    ts_val, ts_jac, y, jac = _jacobians(jnp.asarray(theta), jnp.asarray(float(t_end)))
+    # compiled through flatspin_jax.programs (jit, or a program a command keeps on disk)
+    ts_val, ts_jac, y, jac = programs.call("jacobians", _jacobians, jnp.asarray(theta),
+                                           jnp.asarray(float(t_end)))
     ts_jac, y, jac = np.asarray(ts_jac), np.asarray(y), np.asarray(jac)
 
     mag = float(np.linalg.norm(T))
@@ -214,7 +216,6 @@ def _thruster_metrics_of(theta, nominal, t_end):
     return y, (y, T)
 
 
-@jax.jit
 def _thruster_jacobians(theta, nominal, t_end):
     # has_aux hands back the primal values of the same (forward-mode) solve: one solve.
     jac, (y, T) = jax.jacfwd(_thruster_metrics_of, has_aux=True)(theta, nominal, t_end)
@@ -264,7 +265,8 @@ def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
     theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0), F,
                       *tilt, *r])
     nominal = jnp.asarray(thruster.nominal_direction, dtype=jnp.float64)
-    y, T, jac = _thruster_jacobians(jnp.asarray(theta), nominal, jnp.asarray(float(t_end)))
+    y, T, jac = programs.call("thruster_jacobians", _thruster_jacobians, jnp.asarray(theta),
+                              jnp.asarray(nominal), jnp.asarray(float(t_end)))
     y, T, jac = np.asarray(y), np.asarray(T), np.asarray(jac)
 
     deg = math.pi / 180.0

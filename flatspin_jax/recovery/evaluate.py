@@ -27,14 +27,15 @@ recovery (the burn cut-off of :mod:`flatspin_jax.design.burn`).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, NamedTuple
 
 import diffrax
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import programs
 from ..physics.body import Spacecraft
 from .classify import is_fast, motion_code
 from .events import RecoveryMetrics, metrics_from_trajectory, recovery_metrics
@@ -120,10 +121,12 @@ def _bucket(n: int) -> int:
 def map_padded(kernel: Callable, batched, *shared):
     """``kernel(batch, *shared)`` over the leading axis of the pytree ``batched`` (numpy
     leaves, length N), padded to a bucket of :data:`BUCKETS` and chunked, so that one
-    compilation of ``kernel`` per bucket serves every N. ``kernel`` must be jitted (a
-    module-level ``eqx.filter_jit`` function: its cache then persists across calls) and
-    return a pytree of arrays with leading axis the batch. Returns numpy leaves of length
-    N."""
+    compilation of ``kernel`` per bucket serves every N. ``kernel`` (a module-level
+    function, so that its compiled program persists across calls) is compiled by
+    :func:`flatspin_jax.programs.call` (``equinox.filter_jit``, or a program kept on disk
+    by a command) and returns a pytree of arrays with leading axis the batch (tuples,
+    lists, dicts: no equinox modules, whose tree a kept program cannot restore). Returns
+    numpy leaves of length N."""
     leaves, tree = jax.tree.flatten(batched)
     n = int(leaves[0].shape[0])
     if n == 0:
@@ -135,7 +138,8 @@ def map_padded(kernel: Callable, batched, *shared):
     outs = []
     for s in range(0, n + pad, size):
         chunk = jax.tree.unflatten(tree, [jnp.asarray(v[s:s + size]) for v in leaves])
-        outs.append(kernel(chunk, *shared))
+        outs.append(programs.call(getattr(kernel, "__name__", "kernel"), kernel, chunk,
+                                  *shared))
     return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:n], *outs)
 
 
@@ -153,7 +157,6 @@ def _sampled(craft, omega0, torque, t_end, options, samples):
     return m, (w, jnp.where(found[:, None], w_ev, jnp.nan))
 
 
-@eqx.filter_jit
 def _kernel(batch, t_end, options, margins, samples):
     def one(inertia, omega0, torque):
         craft = Spacecraft(inertia[0], inertia[1], inertia[2])
@@ -165,7 +168,8 @@ def _kernel(batch, t_end, options, margins, samples):
             m, sampled = _sampled(craft, omega0, torque, t_end, options, samples)
         else:
             m = recovery_metrics(craft, omega0, torque, t_end=t_end, options=options)
-        return m, extra, sampled, motion_code(m), is_fast(m)
+        fields = {f.name: getattr(m, f.name) for f in dataclasses.fields(m)}
+        return fields, extra, sampled, motion_code(m), is_fast(m)
 
     return jax.vmap(one)(*batch)
 
@@ -210,6 +214,7 @@ def evaluate(craft, omega0, torque, *, t_end=200.0, options: SolverOptions | Non
 
     margin, w1m, tm = (None, None, None) if extra is None else (back(v) for v in extra)
     w, w_ev = (None, None) if sampled is None else (back(v) for v in sampled)
-    return Evaluation(metrics=jax.tree.map(back, metrics), fast_margin=margin,
+    metrics = RecoveryMetrics(**{k: back(v) for k, v in metrics.items()})
+    return Evaluation(metrics=metrics, fast_margin=margin,
                       w1_first_min=w1m, t_fast_margin=tm, code=back(code), fast=back(fast),
                       torque=back(cols[2]), w=w, w_events=w_ev)

@@ -1,0 +1,194 @@
+"""Compiled programs kept on disk across processes (``jax.export``), for the commands.
+
+JAX's persistent compilation cache spares a second ``flatspin`` call the XLA compilation,
+but not the tracing of Python to a jaxpr and its lowering to StableHLO: in a warm
+``flatspin design`` those were 14 s and 4 s of 58 s (experiments/bench_cli.py, 2 cores),
+most of them in a few large programs (the Adam steps through the diffrax solve, the
+sensitivities' Jacobian, the evaluator and the Taylor lanes). :func:`call` runs such a
+program through a file in a folder: the first process traces and lowers it once and
+writes the lowered program; later processes read it and only compile it (a persistent
+cache hit) and run it.
+
+By default no folder is set and :func:`call` is ``equinox.filter_jit`` of the function
+(arrays traced, every other leaf static), exactly what the library's modules did before
+routing their large programs through it: the library changes no behaviour and flips no
+global setting. A command that owns its process sets a folder with :func:`use_folder`
+(the command line does, beside the compilation cache; ``--no-cache`` or
+``FLATSPIN_NO_CACHE=1`` turns both off).
+
+**What makes a program's file.** Its name holds a key of everything the program depends
+on: the caller's ``name``, the function (module and qualified name), the tree structure
+of the arguments and the shapes and dtypes of their arrays, every non-array leaf (the
+static ones: described by their ``repr``, functions by module and qualified name), the
+JAX and jaxlib versions, the backend, the precision flag and a hash of this package's
+source files (an edited package never runs a stale program). Where the key cannot
+describe the program, :func:`call` does not store it and compiles as without a folder:
+a static function that is a closure or defined inside a function (its captured values
+are not in its name), a leaf whose ``repr`` holds a memory address, outputs whose tree
+structure does not survive pickling (equinox modules: return their fields instead).
+A file that cannot be read is exported again; files are written atomically.
+
+Layer: below every other (it imports nothing from the package), so that any layer may
+route a program through it (tests/test_layout.py).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["call", "use_folder", "folder", "source_hash"]
+
+_FOLDER: str | None = None
+_SOURCE_HASH: str | None = None
+#: In this process: the jitted callables by function (no folder) and by file (folder).
+_JITTED: dict = {}
+_LOADED: dict = {}
+
+
+def use_folder(path: str | None) -> None:
+    """Keep the programs routed through :func:`call` in ``path`` (None: do not)."""
+    global _FOLDER
+    _FOLDER = None if path is None else os.fspath(path)
+
+
+def folder() -> str | None:
+    """The folder set by :func:`use_folder` (None: programs are not kept)."""
+    return _FOLDER
+
+
+def source_hash() -> str:
+    """A hash of every ``.py`` file of the installed package (paths and contents)."""
+    global _SOURCE_HASH
+    if _SOURCE_HASH is None:
+        root = os.path.dirname(os.path.abspath(__file__))
+        h = hashlib.sha256()
+        for dirpath, dirs, files in os.walk(root):
+            dirs.sort()
+            for f in sorted(files):
+                if f.endswith(".py"):
+                    path = os.path.join(dirpath, f)
+                    h.update(os.path.relpath(path, root).encode())
+                    with open(path, "rb") as fh:
+                        h.update(fh.read())
+        _SOURCE_HASH = h.hexdigest()[:20]
+    return _SOURCE_HASH
+
+
+def _jitted(fun: Callable) -> Callable:
+    if fun not in _JITTED:
+        import equinox as eqx
+
+        _JITTED[fun] = eqx.filter_jit(fun)
+    return _JITTED[fun]
+
+
+def _describe(leaf: Any) -> str | None:
+    """A leaf of the static part as text for the key; None where text cannot tell two
+    different leaves apart."""
+    if callable(leaf) and hasattr(leaf, "__qualname__"):
+        if getattr(leaf, "__closure__", None) or "<locals>" in leaf.__qualname__ \
+                or "<lambda>" in leaf.__qualname__:
+            return None
+        return f"{getattr(leaf, '__module__', '?')}.{leaf.__qualname__}"
+    text = repr(leaf)
+    return None if " at 0x" in text else f"{type(leaf).__name__}:{text}"
+
+
+def _key(name: str, fun: Callable, in_tree, static, specs) -> str | None:
+    import jax
+    import jaxlib
+
+    leaves = jax.tree.leaves(static)
+    described = [_describe(x) for x in [fun, *leaves]]
+    if any(d is None for d in described):
+        return None
+    tree = str(in_tree)
+    if " at 0x" in tree:
+        return None
+    parts = [name, source_hash(), jax.__version__, jaxlib.__version__, jax.default_backend(),
+             str(bool(jax.config.jax_enable_x64)), tree, str(jax.tree.structure(static)),
+             *described, *(f"{s.shape}{s.dtype}" for s in specs)]
+    return hashlib.sha256("\x1f".join(parts).encode()).hexdigest()[:24]
+
+
+def _export(fun, in_tree, static, specs):
+    """(exported program, output tree) of fun on arguments of these specs."""
+    import equinox as eqx
+    import jax
+    from jax import export
+
+    box = []
+
+    def flat(*leaves):
+        args = eqx.combine(jax.tree.unflatten(in_tree, leaves), static)
+        out_leaves, out_tree = jax.tree.flatten(fun(*args))
+        box.append(out_tree)
+        return out_leaves
+
+    exp = export.export(jax.jit(flat))(*specs)
+    return exp, box[0]
+
+
+def _load(path):
+    from jax import export
+
+    try:
+        with open(path, "rb") as fh:
+            data, out_tree = pickle.load(fh)
+        return export.deserialize(bytearray(data)), out_tree
+    except Exception:  # missing, truncated or foreign: export it again
+        return None
+
+
+def _store(path, exp, out_tree) -> bool:
+    """Write the program; False where its output tree does not survive pickling."""
+    try:
+        blob = pickle.dumps((exp.serialize(), out_tree))
+        if pickle.loads(blob)[1] != out_tree:
+            return False
+    except Exception:  # no flatbuffers, or an output tree that cannot be pickled
+        return False
+    tmp = f"{path}.{os.getpid()}.tmp"
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with open(tmp, "wb") as fh:
+            fh.write(blob)
+        os.replace(tmp, path)  # atomic: a concurrent reader sees all or nothing
+    except OSError:  # a read-only folder: the program is used, not kept
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return True
+
+
+def call(name: str, fun: Callable, *args):
+    """``fun(*args)`` compiled as by ``equinox.filter_jit`` (arrays traced, the other
+    leaves static), through a program file in :func:`folder` where one is set (module
+    docstring). ``name`` names the program in its file name; the key holds ``fun`` and
+    the arguments' structure, so one name may serve several functions."""
+    if _FOLDER is None:
+        return _jitted(fun)(*args)
+    import equinox as eqx
+    import jax
+
+    dynamic, static = eqx.partition(args, eqx.is_array)
+    leaves, in_tree = jax.tree.flatten(dynamic)
+    specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
+    key = _key(name, fun, in_tree, static, specs)
+    if key is None:
+        return _jitted(fun)(*args)
+    path = os.path.join(_FOLDER, f"program-{name}-{key}.bin")
+    if path not in _LOADED:
+        got = _load(path) if os.path.exists(path) else None
+        if got is None:
+            got = _export(fun, in_tree, static, specs)
+            # An output tree that does not survive pickling: used in this process only.
+            _store(path, *got)
+        exp, out_tree = got
+        _LOADED[path] = (jax.jit(exp.call), out_tree)
+    run, out_tree = _LOADED[path]
+    return jax.tree.unflatten(out_tree, run(*leaves))

@@ -1,0 +1,84 @@
+"""Programs kept on disk across processes (flatspin_jax/programs.py): the same numbers as
+equinox.filter_jit, one file per program, a damaged file exported again, and no file where
+the key could not tell two programs apart; the CLI's simulate through it."""
+
+import numpy as np
+import pytest
+
+from flatspin_jax import cli, programs
+from flatspin_jax.physics.body import Spacecraft
+from flatspin_jax.physics.states import flat_spin
+
+
+def _poly(x, y, power):
+    return {"s": x * y + 1.0, "pair": (x.sum(), y[::-1] ** power)}
+
+
+def _craft_of(x):
+    return Spacecraft(x[0], x[1], x[2])  # an equinox module: its tree does not pickle
+
+
+@pytest.fixture
+def store(tmp_path, monkeypatch):
+    monkeypatch.setattr(programs, "_LOADED", {})
+    programs.use_folder(str(tmp_path))
+    yield tmp_path
+    programs.use_folder(None)
+
+
+def test_call_matches_filter_jit_and_reuses_its_file(store, monkeypatch):
+    x, y = np.arange(4.0), np.linspace(0.0, 1.0, 4)
+    first = programs.call("poly", _poly, x, y, 2)
+    files = sorted(p.name for p in store.iterdir())
+    assert len(files) == 1 and files[0].startswith("program-poly-")
+    monkeypatch.setattr(programs, "_LOADED", {})  # as a new process: from the file
+    second = programs.call("poly", _poly, x, y, 2)
+    programs.use_folder(None)
+    plain = programs.call("poly", _poly, x, y, 2)
+    programs.use_folder(str(store))
+    for got in (first, second):
+        # elementwise arithmetic of one program: equal to the rounding of float64
+        np.testing.assert_allclose(got["s"], plain["s"], rtol=1e-15)
+        np.testing.assert_allclose(got["pair"][0], plain["pair"][0], rtol=1e-15)
+        np.testing.assert_allclose(got["pair"][1], plain["pair"][1], rtol=1e-15)
+    # other shapes, another static value: other files
+    programs.call("poly", _poly, np.arange(3.0), np.ones(3), 2)
+    programs.call("poly", _poly, x, y, 3)
+    assert len(list(store.iterdir())) == 3
+    # a damaged file is exported again (by a new process)
+    (store / files[0]).write_bytes(b"not a program")
+    monkeypatch.setattr(programs, "_LOADED", {})
+    again = programs.call("poly", _poly, x, y, 2)
+    np.testing.assert_allclose(again["s"], plain["s"], rtol=1e-15)
+    assert (store / files[0]).stat().st_size > 100
+
+
+def test_no_file_where_the_key_is_not_enough(store):
+    x = np.arange(3.0) + 1.0
+    scale = 2.0
+
+    def local(v):  # a closure: its captured value is not in its name
+        return v * scale
+
+    np.testing.assert_array_equal(programs.call("local", local, x), 2.0 * x)
+    # an equinox module as output: its tree structure does not survive pickling
+    c = programs.call("craft", _craft_of, x)
+    assert isinstance(c, Spacecraft) and float(c.B) == 2.0
+    assert list(store.iterdir()) == []
+
+
+def test_simulate_report_through_the_store(store):
+    # The stored simulate program against scipy DOP853 (tests/reference.py): the solve
+    # at rtol 1e-10 gives its event times within ~1e-8 s of it (recovery/simulate.py
+    # SolverOptions); 1e-6 s leaves room for the event location's own tolerance.
+    from reference import reference_events
+
+    craft, w0, T = Spacecraft(200.0, 300.0, 400.0), flat_spin(spin_rpm=5.0), (10.0, -10.0, 0.0)
+    ref = reference_events((200.0, 300.0, 400.0), np.asarray(w0), T, t_end=60.0)
+    p, m, curve = cli.simulate_report(craft, w0, np.array(T), 60.0, samples=7)
+    assert p["motion"] == "fast_recovery" and len(list(store.iterdir())) == 1
+    for k in ("t_first_min_w1", "t_sep", "t_w3_zero", "t_w2_zero"):
+        assert p[k] == pytest.approx(getattr(ref, k), abs=1e-6), k
+    ts, ys = curve
+    assert ts.shape == (7,) and ys.shape == (7, 3) and ts[-1] == 60.0
+    np.testing.assert_allclose(ys, ref.sol.sol(ts).T, rtol=0, atol=1e-8)
