@@ -154,6 +154,13 @@ class DesignConfig:
             raise ValueError(f"pareto must be true or false, got {self.pareto!r}")
 
 
+#: Adam steps of the least-propellant search. Its best start settles within ~10 steps and
+#: the others creep along a valley towards it (the paper craft's defaults: t_off after
+#: 20, 30 and 60 steps 36.990870, 36.990870 and 36.990866 s, tilt -2.5314, -2.5314 and
+#: -2.5303 deg), so 30 steps cost half of 60 for 4e-6 s of the cut-off.
+_BURN_STEPS = 30
+
+
 def _f(x):
     x = float(x)
     return x if math.isfinite(x) else None
@@ -246,7 +253,7 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
         f"{cfg.nu_max_deg:g} deg ...")
     lean = burn_search(craft, omega0, thruster, nu_max_deg=cfg.nu_max_deg, t_end=cfg.t_end_s,
                        progress=progress, n_starts=cfg.search_starts,
-                       max_steps=min(cfg.search_steps, 60), tol_deg=cfg.search_tol_deg)
+                       max_steps=min(cfg.search_steps, _BURN_STEPS), tol_deg=cfg.search_tol_deg)
     report["least_propellant"] = {k: (list(v) if isinstance(v, tuple) else v)
                                   for k, v in lean._asdict().items()}
 

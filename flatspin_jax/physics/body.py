@@ -15,6 +15,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .units import PAPER_INERTIA
@@ -93,25 +94,26 @@ class Spacecraft(eqx.Module):
         leaves = (self.A, self.B, self.C)
         if not all(_is_concrete(v) for v in leaves):
             return
-        # Batched spacecraft (a leading axis for vmap) are checked elementwise.
-        a, b, c = (jnp.asarray(v) for v in leaves)
+        # Batched spacecraft (a leading axis for vmap) are checked elementwise, in numpy
+        # (the same values; as jnp operations they cost ~30 ms of dispatch per craft).
+        a, b, c = (np.asarray(v) for v in leaves)
         for name, v in (("A", a), ("B", b), ("C", c)):
-            if not bool(jnp.all(jnp.isfinite(v))):
+            if not bool(np.all(np.isfinite(v))):
                 raise ValueError(f"inertia {name} must be finite, got {v}")
-            if not bool(jnp.all(v > 0)):
+            if not bool(np.all(v > 0)):
                 raise ValueError(f"inertia {name} must be positive [kg m^2], got {v}")
             lo, hi = _inertia_range(v.dtype)
-            if not bool(jnp.all((v >= lo) & (v <= hi))):
+            if not bool(np.all((v >= lo) & (v <= hi))):
                 raise ValueError(
                     f"inertia {name} = {v} kg m^2 is outside the range [{lo:.1e}, {hi:.1e}] "
                     f"that {v.dtype} can carry through the invariants (H^2 = (C w)^2 and "
                     "products of two inertias and two rates would overflow or underflow)"
                 )
-        if not bool(jnp.all((a < b) & (b < c))):
+        if not bool(np.all((a < b) & (b < c))):
             raise ValueError(
                 f"principal inertias must be strictly ordered A < B < C, got A={a}, B={b}, C={c}"
             )
-        if not bool(jnp.all(c <= a + b)):
+        if not bool(np.all(c <= a + b)):
             raise ValueError(
                 f"inertias violate the triangle inequality C <= A + B (not a rigid body): "
                 f"A={a}, B={b}, C={c}"
