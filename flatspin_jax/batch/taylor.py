@@ -1350,6 +1350,12 @@ def _bucket(n: int) -> int:
 LOCATE_BLOCK = 8192
 
 
+def _locate_program(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, kw):
+    """:func:`_locate` with its static options ``kw`` as an argument (flatspin_jax/programs.py,
+    as :func:`_lanes_program`)."""
+    return _locate(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, **kw)
+
+
 def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device):
     """Refine the records in blocks of :data:`LOCATE_BLOCK` (the last padded with copies
     of the last record).
@@ -1379,7 +1385,8 @@ def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device):
                           kind[blk])]
         kb = (tuple(jax.device_put(np.ascontiguousarray(k[blk, i]), device)
                     for i in range(3)) if per_k else k)
-        out.append(_locate(*args, kb, order=order, iters=12 if double else 8))
+        out.append(programs.call("taylor_locate", _locate_program, *args, kb,
+                                 dict(order=order, iters=12 if double else 8)))
     return np.concatenate([np.asarray(r) for r in out])[:n]
 
 
