@@ -27,8 +27,10 @@ whose cells would spend the whole Taylor-step budget (``zones --max-steps``).
 Compilation cache: the command keeps JAX's persistent compilation cache in
 ``$XDG_CACHE_HOME/flatspin_jax`` (default ``~/.cache/flatspin_jax``), so a second run
 loads the compiled solvers instead of compiling them again (``flatspin design``: minutes
-cold, seconds warm). ``--no-cache`` or ``FLATSPIN_NO_CACHE=1`` turns it off; delete the
-folder to clear it. The library itself changes no JAX setting; only this command does.
+cold, seconds warm), and keeps the traced and lowered forms of its large programs beside
+it (flatspin_jax/programs.py: ``program-*.bin``), so a warm run skips tracing and lowering
+too. ``--no-cache`` or ``FLATSPIN_NO_CACHE=1`` turns both off; delete the folder to clear
+it. The library itself changes no JAX setting; only this command does.
 """
 
 from __future__ import annotations

@@ -24,9 +24,11 @@ JAX and jaxlib versions, the backend, the precision flag and a hash of this pack
 source files (an edited package never runs a stale program). Where the key cannot
 describe the program, :func:`call` does not store it and compiles as without a folder:
 a static function that is a closure or defined inside a function (its captured values
-are not in its name), a leaf whose ``repr`` holds a memory address, outputs whose tree
-structure does not survive pickling (equinox modules: return their fields instead).
-A file that cannot be read is exported again; files are written atomically.
+are not in its name), a leaf whose ``repr`` holds a memory address; so it does for a
+function that ``jax.export`` refuses (host callbacks). Outputs whose tree structure does
+not survive pickling (equinox modules: return their fields instead) are exported and used
+in the process but not kept. A file that cannot be read is exported again; files are
+written atomically.
 
 Layer: below every other (it imports nothing from the package), so that any layer may
 route a program through it (tests/test_layout.py).
@@ -185,10 +187,17 @@ def call(name: str, fun: Callable, *args):
     if path not in _LOADED:
         got = _load(path) if os.path.exists(path) else None
         if got is None:
-            got = _export(fun, in_tree, static, specs)
-            # An output tree that does not survive pickling: used in this process only.
-            _store(path, *got)
-        exp, out_tree = got
-        _LOADED[path] = (jax.jit(exp.call), out_tree)
+            try:
+                got = _export(fun, in_tree, static, specs)
+            except Exception:  # not exportable (e.g. a host callback): compiled as usual
+                _LOADED[path] = None
+            else:
+                # An output tree that does not survive pickling: used in this process only.
+                _store(path, *got)
+        if got is not None:
+            exp, out_tree = got
+            _LOADED[path] = (jax.jit(exp.call), out_tree)
+    if _LOADED[path] is None:
+        return _jitted(fun)(*args)
     run, out_tree = _LOADED[path]
     return jax.tree.unflatten(out_tree, run(*leaves))

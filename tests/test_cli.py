@@ -176,3 +176,27 @@ def test_compilation_cache_folder_and_opt_out(tmp_path):
     assert run_critical(tmp_path / "on")  # entries written
     assert run_critical(tmp_path / "flag", "--no-cache") == []
     assert run_critical(tmp_path / "env", env_extra={"FLATSPIN_NO_CACHE": "1"}) == []
+
+
+def test_a_kept_program_is_found_again_by_a_new_process(tmp_path):
+    # flatspin_jax/programs.py keys a program by what it depends on; a key that moved
+    # between processes (a memory address, an unordered set in it) would write a new file
+    # on every run instead of reading the first.
+    env = {k: v for k, v in os.environ.items() if k != "FLATSPIN_NO_CACHE"}
+    env["XDG_CACHE_HOME"] = str(tmp_path)
+    folder = tmp_path / "flatspin_jax"
+
+    def simulate():
+        proc = subprocess.run([sys.executable, "-m", "flatspin_jax.cli", "simulate", "--torque",
+                               "10", "-10", "--t-end", "60", "--json"], capture_output=True,
+                              text=True, timeout=300, env=env)
+        assert proc.returncode == 0, proc.stderr
+        kept = {p.name: p.stat().st_mtime_ns for p in folder.glob("program-*.bin")}
+        return json.loads(proc.stdout), kept
+
+    first, kept = simulate()
+    assert len(kept) == 1 and next(iter(kept)).startswith("program-simulate-")
+    second, kept_again = simulate()
+    assert kept_again == kept  # read, not written again
+    for key in ("motion", "t_sep", "t_w3_zero", "dE_max_final", "t_s"):
+        assert second[key] == first[key], key  # the same program on the same inputs

@@ -2,6 +2,7 @@
 equinox.filter_jit, one file per program, a damaged file exported again, and no file where
 the key could not tell two programs apart; the CLI's simulate through it."""
 
+import jax
 import numpy as np
 import pytest
 
@@ -12,6 +13,11 @@ from flatspin_jax.physics.states import flat_spin
 
 def _poly(x, y, power):
     return {"s": x * y + 1.0, "pair": (x.sum(), y[::-1] ** power)}
+
+
+def _with_callback(x):  # a host callback: jax.export refuses it
+    return jax.pure_callback(lambda v: np.asarray(v) * 2.0,
+                             jax.ShapeDtypeStruct(x.shape, x.dtype), x)
 
 
 def _craft_of(x):
@@ -64,6 +70,8 @@ def test_no_file_where_the_key_is_not_enough(store):
     # an equinox module as output: its tree structure does not survive pickling
     c = programs.call("craft", _craft_of, x)
     assert isinstance(c, Spacecraft) and float(c.B) == 2.0
+    # a program jax.export refuses: compiled as without a folder
+    np.testing.assert_array_equal(programs.call("callback", _with_callback, x), 2.0 * x)
     assert list(store.iterdir()) == []
 
 
