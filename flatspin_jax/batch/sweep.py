@@ -127,7 +127,7 @@ from ..physics.body import Spacecraft
 from ..recovery.classify import MOTION_NAMES
 from .taylor import DEFAULT_MAX_STEPS, batch_inputs, classify_batch
 
-__all__ = ["SweepResult", "run_sweep"]
+__all__ = ["SweepResult", "run_sweep", "compile_seconds"]
 
 _CSV_HEADER = "T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps,ok"
 _LOCK = "sweep.lock"
@@ -188,8 +188,10 @@ def _on_event(event, duration, **_):
         _compile_total[0] += duration
 
 
-def _compile_seconds() -> float:
-    """Seconds spent tracing/lowering/compiling since the first call (all jits)."""
+def compile_seconds() -> float:
+    """Seconds JAX has spent tracing, lowering and compiling (or loading compiled programs
+    from the persistent cache) since the first call, over all jits: the ``compile_s`` of
+    the sweeps and maps (differences of two calls)."""
     if not _listening[0]:
         jax.monitoring.register_event_duration_secs_listener(_on_event)
         _listening[0] = True
@@ -516,7 +518,7 @@ def run_sweep(
     Multi-device and multi-host use: module docstring.
     """
     t_start = time.perf_counter()
-    c_start = _compile_seconds()
+    c_start = compile_seconds()
     T, inertia, w0, cs, te = _check_inputs(craft, omega0, torques, t_end, chunk_size, tol,
                                            settings)
     if (isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer))
@@ -647,7 +649,7 @@ def _run_locked(craft, T, inertia, w0, te, tol, dt, core, core_json, digest, out
     if nproc > 1:
         out, by_process = _merge(out, have, n_chunks, n, n_computed)
 
-    compile_s = _compile_seconds() - c_start
+    compile_s = compile_seconds() - c_start
     elapsed_s = time.perf_counter() - t_start
     meta = dict(core, settings_hash=digest, chunk_size=int(cs), n_devices=int(nd),
                 n_processes=int(nproc), flatspin_jax_version=_package_version(),

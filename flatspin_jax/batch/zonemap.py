@@ -440,27 +440,6 @@ CIRCLE_STEP_DEG = 0.05
 #: Default cap [s] of the residual's growing horizon (residual_batch's t_cap: t_end x 2^4).
 RESIDUAL_CAP = 3200.0
 
-_COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
-                   "/jax/core/compile/jaxpr_to_mlir_module_duration",
-                   "/jax/core/compile/backend_compile_duration")
-_compile_total = [0.0]
-_listening = [False]
-
-
-def _on_compile_event(event, duration, **_):
-    if event in _COMPILE_EVENTS:
-        _compile_total[0] += duration
-
-
-def _compile_seconds() -> float:
-    """Seconds JAX has spent tracing, lowering and compiling since the first call."""
-    import jax
-
-    if not _listening[0]:
-        jax.monitoring.register_event_duration_secs_listener(_on_compile_event)
-        _listening[0] = True
-    return _compile_total[0]
-
 
 def circle_arc(magnitude: float, t1_range, t2_range, step_deg: float = CIRCLE_STEP_DEG):
     """Directions alpha [deg] of T = |T| (cos alpha, sin alpha, 0) (001 Table 2 convention,
@@ -649,7 +628,9 @@ def _residual_cells(craft, omega0, T, extra, *, t_end, t_cap, residual_cap, rtol
     Returns (ResidualResult, dict of the extra rows' arrays or None)."""
     import time
 
-    c0, t0 = _compile_seconds(), time.perf_counter()
+    from .sweep import compile_seconds
+
+    c0, t0 = compile_seconds(), time.perf_counter()
     z = classify_points(craft, omega0, T, t_end=t_end, t_cap=t_cap, out_dir=out_dir,
                         progress=progress, dtype=dtype, tol=tol, settings=settings,
                         max_steps=max_steps)
@@ -687,7 +668,7 @@ def _residual_cells(craft, omega0, T, extra, *, t_end, t_cap, residual_cap, rtol
     out = ResidualResult(
         **{k: getattr(z, k) for k in ZoneResult.__dataclass_fields__ if k not in
            ("compile_s", "elapsed_s", "settings")},
-        compile_s=_compile_seconds() - c0, elapsed_s=time.perf_counter() - t0, settings=st,
+        compile_s=compile_seconds() - c0, elapsed_s=time.perf_counter() - t0, settings=st,
         dE_max_final=got["dE_max_final"][:n], dE_max_final_bound=got["dE_max_final_bound"][:n],
         t_s=got["t_s"][:n], t_end_used=got["t_end_used"][:n],
         converged=got["converged"][:n].astype(bool), residual_cap=float(residual_cap),
