@@ -111,7 +111,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import math
 import operator
 import os
 import sys
@@ -124,6 +123,7 @@ import numpy as np
 from jaxtyping import ArrayLike
 
 from ..physics.body import Spacecraft
+from ..physics.units import positive_quantity
 from ..recovery.classify import MOTION_NAMES
 from .taylor import DEFAULT_MAX_STEPS, batch_inputs, classify_batch
 
@@ -235,12 +235,7 @@ def _check_inputs(craft, omega0, torques, t_end, chunk_size, tol, settings):
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}") from None
     if cs <= 0:
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
-    try:
-        te = float(t_end)
-    except (TypeError, ValueError):
-        raise ValueError(f"t_end must be a number, got {t_end!r}") from None
-    if not (math.isfinite(te) and te > 0):
-        raise ValueError(f"t_end must be finite and > 0, got {t_end!r}")
+    te = positive_quantity(t_end, "t_end", "s")
     if tol is not None and not (0 < float(tol) < 1):
         raise ValueError(f"need 0 < tol < 1, got {tol!r}")
     if settings is not None and not isinstance(settings, dict):

@@ -77,6 +77,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..physics.body import Spacecraft
+from ..physics.units import positive_quantity
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, NO_RECOVERY, SLOW_RECOVERY, UNFINISHED
 
 __all__ = [
@@ -326,12 +327,7 @@ def _settings(craft, omega0, t_end, extra) -> dict:
 def _check_cap(t_cap, t_end):
     if t_cap is None:
         return None
-    try:
-        cap = float(t_cap)
-    except (TypeError, ValueError):
-        raise ValueError(f"t_cap must be a number [s] or None, got {t_cap!r}") from None
-    if not (math.isfinite(cap) and cap > 0):
-        raise ValueError(f"t_cap must be positive and finite [s] (or None), got {t_cap!r}")
+    cap = positive_quantity(t_cap, "t_cap (or None)", "s")
     return cap if cap > t_end else None
 
 
@@ -761,13 +757,7 @@ def residual_map(craft: Spacecraft, omega0, *, t1_range=(1.0, 40.0), t2_range=(-
     residual_cap = _check_residual_options(t_end, residual_cap, rtol, atol)
     mags = []
     for c in circles:
-        try:
-            c = float(c)
-        except (TypeError, ValueError):
-            raise ValueError(f"circles must be magnitudes [N m], got {c!r}") from None
-        if not (math.isfinite(c) and c > 0):
-            raise ValueError(f"circles must be positive magnitudes [N m], got {c!r}")
-        mags.append(c)
+        mags.append(positive_quantity(c, "circles (magnitudes)", "N m"))
     arcs = [(c, circle_arc(c, t1_range, t2_range, circle_step_deg)) for c in mags]
     arcs = [(c, a) for c, a in arcs if a.size]
     extra = np.concatenate([np.stack([c * np.cos(np.radians(a)), c * np.sin(np.radians(a)),

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["PAPER_INERTIA", "PAPER_SPIN_RPM", "G0", "RPM", "rpm_to_rad_s", "rad_s_to_rpm"]
+__all__ = ["PAPER_INERTIA", "PAPER_SPIN_RPM", "G0", "RPM", "rpm_to_rad_s", "rad_s_to_rpm",
+           "positive_quantity"]
 
 #: The papers' principal moments of inertia A < B < C [kg m^2] (000 eq. 23).
 PAPER_INERTIA = (200.0, 300.0, 400.0)
@@ -30,3 +31,15 @@ def rpm_to_rad_s(rpm):
 def rad_s_to_rpm(rate):
     """rad/s to revolutions per minute (works on floats and arrays)."""
     return rate / RPM
+
+
+def positive_quantity(value, name: str, unit: str) -> float:
+    """``value`` as a float if it is a finite number > 0; else ValueError naming ``name``
+    and its ``unit`` (e.g. "s", "N m")."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number [{unit}], got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be positive and finite [{unit}], got {value!r}")
+    return v
