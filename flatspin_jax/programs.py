@@ -43,7 +43,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["call", "use_folder", "folder", "source_hash"]
+__all__ = ["call", "use_folder", "source_hash"]
 
 _FOLDER: str | None = None
 _SOURCE_HASH: str | None = None
@@ -56,11 +56,6 @@ def use_folder(path: str | None) -> None:
     """Keep the programs routed through :func:`call` in ``path`` (None: do not)."""
     global _FOLDER
     _FOLDER = None if path is None else os.fspath(path)
-
-
-def folder() -> str | None:
-    """The folder set by :func:`use_folder` (None: programs are not kept)."""
-    return _FOLDER
 
 
 def source_hash() -> str:
@@ -147,14 +142,14 @@ def _load(path):
         return None
 
 
-def _store(path, exp, out_tree) -> bool:
-    """Write the program; False where its output tree does not survive pickling."""
+def _store(path, exp, out_tree) -> None:
+    """Write the program, unless its output tree does not survive pickling."""
     try:
         blob = pickle.dumps((exp.serialize(), out_tree))
         if pickle.loads(blob)[1] != out_tree:
-            return False
+            return
     except Exception:  # no flatbuffers, or an output tree that cannot be pickled
-        return False
+        return
     tmp = f"{path}.{os.getpid()}.tmp"
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
@@ -164,14 +159,15 @@ def _store(path, exp, out_tree) -> bool:
     except OSError:  # a read-only folder: the program is used, not kept
         if os.path.exists(tmp):
             os.remove(tmp)
-    return True
 
 
 def call(name: str, fun: Callable, *args):
     """``fun(*args)`` compiled as by ``equinox.filter_jit`` (arrays traced, the other
-    leaves static), through a program file in :func:`folder` where one is set (module
-    docstring). ``name`` names the program in its file name; the key holds ``fun`` and
-    the arguments' structure, so one name may serve several functions."""
+    leaves static), through a program file in the folder of :func:`use_folder` where one
+    is set (module docstring). ``name`` names the program in its file name; the key holds
+    ``fun`` and the arguments' structure, so one name may serve several functions. Where
+    no folder is set (the default, and every library use), this is
+    ``equinox.filter_jit(fun)(*args)``."""
     if _FOLDER is None:
         return _jitted(fun)(*args)
     import equinox as eqx

@@ -286,7 +286,6 @@ def with_nan_gradients(m: RecoveryMetrics) -> RecoveryMetrics:
     )
 
 
-@eqx.filter_jit
 def spin_up_side(torque):
     """-1 where T1 < 0, else +1: the side of the w1 axis the torque spins the craft up to.
 
@@ -300,6 +299,7 @@ def spin_up_side(torque):
     return jnp.where(jnp.asarray(torque)[..., 0] < 0, -1.0, 1.0)
 
 
+@eqx.filter_jit
 def metrics_from_trajectory(
     craft: Spacecraft, traj: Trajectory, *, tail_fraction: float = 0.3, tail_samples: int = 768,
     nan_gradients: bool = True,
