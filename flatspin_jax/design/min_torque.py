@@ -11,7 +11,7 @@ import numpy as np
 from ..physics.body import Spacecraft
 from ..recovery.classify import MOTION_NAMES
 from ..recovery.evaluate import evaluate
-from .residual import polar_torques
+from .residual import check_alpha_grid, polar_torques
 
 __all__ = ["MinTorqueResult", "min_torque_search"]
 
@@ -76,9 +76,7 @@ def min_torque_search(
     from ..analytic.minor_axis import critical_torque
 
     w0 = jnp.asarray(omega0)
-    lo_a, hi_a = (float(v) for v in alpha_range_deg)
-    if not (math.isfinite(lo_a) and math.isfinite(hi_a) and lo_a < hi_a):
-        raise ValueError(f"alpha_range_deg must be an increasing pair, got {alpha_range_deg!r}")
+    lo_a, hi_a = check_alpha_grid(alpha_range_deg, n_alpha)
     if not tol > 0:
         raise ValueError(f"tol must be positive [N m], got {tol!r}")
     if magnitude_bracket is None:
