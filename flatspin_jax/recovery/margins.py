@@ -45,7 +45,9 @@ class RecoveryMargins(NamedTuple):
       *sufficient* condition (the transition at the first minimum, T > T** for T2 > 0,
       T1 > T1* on the T1 axis); in the 4th quadrant (T2 < 0) fast recoveries also occur
       with w1_first_min < 0 (measured: |T| = 12.5 N m, -alpha = 30-40 deg, w1_first_min
-      = -0.063 to -0.033 rad/s), so it is not the classify rule.
+      = -0.063 to -0.033 rad/s), so it is not the classify rule. For T1 < 0 the minimum
+      is that of -w1 and w1 is reported as it is, so the condition reads w1_first_min
+      <= 0 there (:func:`~flatspin_jax.recovery.events.spin_up_side`).
     * ``t_fast_margin`` [s] - the time of the least w1' (``fast_margin``).
     * ``metrics`` - the :class:`~flatspin_jax.recovery.events.RecoveryMetrics` of the same solve.
     """
