@@ -274,7 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bound on the nutation left after the cut-off [deg] (default 5)")
     p.add_argument("--t-end", type=_finite_float, metavar="S", help="horizon [s] (default 200)")
     p.add_argument("--samples", type=int, metavar="N",
-                   help="robustness samples of inertia and nutation phase (default 8)")
+                   help="Monte-Carlo samples per direction of the robust search (default 256)")
     p.add_argument("--spread", type=_finite_float, metavar="X",
                    help="relative inertia uncertainty per axis (default 0.05 = +-5 %%)")
     p.add_argument("--no-pareto", action="store_true", help="skip the Pareto front")

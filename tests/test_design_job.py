@@ -1,8 +1,8 @@
 """`flatspin design`, the main job: a reduced run (few starts and steps, small
-landscape, two robustness samples, no Pareto front) through the CLI, checked against what
-numpy and the definitions give independently: T = r x F d, |d| = 1 inside the mounting
-cone, the propellant F t_off / (Isp g0), the JSON keys the README documents; bad configs
-exit 2 with one line."""
+landscape, a robust search over two Monte-Carlo samples, no Pareto front) through the
+CLI, checked against what numpy and the definitions give independently: T = r x F d,
+|d| = 1 inside the mounting cone, the propellant F t_off / (Isp g0), the JSON keys the
+README documents; bad configs exit 2 with one line."""
 
 import json
 import math
@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from flatspin_jax import cli
+from flatspin_jax.design.monte_carlo import P_FAST_TOLERANCE
 
 G0 = 9.80665
 
@@ -72,18 +73,26 @@ def test_robustness_sensitivity_figures(design):
     assert rob["samples"]["n"] == 2
     rd, ro = rob["recommended_under_uncertainty"], rob["robust_optimum"]
     assert rd["fast_fraction"] in (0.0, 0.5, 1.0)  # two samples
-    # The robust tilt reaches the best fast fraction of the cone and, among directions with
-    # it, the least expected residual: never worse than the recommended direction there.
-    assert ro["fast_fraction"] >= rd["fast_fraction"]
-    if rd["fast_fraction"] == ro["fast_fraction"]:
-        assert ro["dE_expected"] <= rd["dE_expected"] + 1e-9
+    # The robust tilt reaches the best fast fraction of the cone (within the tolerance:
+    # the cap) and, among directions with it, the least mean residual over the fast
+    # samples: never worse than the recommended direction by these keys.
+    cap = rob["fraction_cap"]
+    assert cap == pytest.approx(rob["best_fast_fraction"] - P_FAST_TOLERANCE)
+    assert ro["fast_fraction"] >= cap
+    if rd["fast_fraction"] >= cap:
+        assert ro["dE_mean_fast"] <= rd["dE_mean_fast"] + 1e-9
     mc = rob["monte_carlo"]
     assert mc["spec"]["n"] == 64 and "recommended" in mc["candidates"]
     for j in mc["candidates"].values():
         lo, hi = j["p_fast_interval"]
         assert lo <= j["p_fast"] <= hi and j["n_fast"] == round(64 * j["p_fast"])
-    best = mc["candidates"][mc["ranking"][0]]
-    assert best["p_fast"] == max(j["p_fast"] for j in mc["candidates"].values())
+    # The ranking: P(fast) within the tolerance of the best, then the mean residual.
+    p_best = max(j["p_fast"] for j in mc["candidates"].values())
+    first = mc["candidates"][mc["ranking"][0]]
+    assert first["p_fast"] >= p_best - P_FAST_TOLERANCE
+    for j in mc["candidates"].values():
+        if j["p_fast"] >= p_best - P_FAST_TOLERANCE:
+            assert first["dE_mean"] <= j["dE_mean"]
     assert len(r["top_sensitivities"]) == 6
     assert {"metric", "parameter", "elasticity"} <= set(r["top_sensitivities"][0])
     for name in ("trajectory", "landscape"):

@@ -91,3 +91,25 @@ def test_monte_carlo_matches_the_diffrax_path(samples):
     # the sum of the bounds (each at most max(1e-3 |dE|, 1e-4 N m) when converged).
     tol = 2 * np.maximum(1e-3 * np.abs(m.dE_max_final[rec]), 1e-4) + 1e-9
     assert np.all(np.abs(r.dE[idx][rec] - m.dE_max_final[rec]) <= tol)
+
+
+def test_sample_torques_of_many_directions_are_the_single_ones(samples):
+    # (m, 3) directions under the same samples: column j is the single-direction call.
+    dirs = np.array([[-1.0, -1.0, 0.0], [1.0, 0.0, 0.2], [0.0, 0.3, -1.0]])
+    T = sample_torques(POS, FORCE, dirs, samples)
+    assert T.shape == (64, 3, 3)
+    for j, d in enumerate(dirs):
+        np.testing.assert_allclose(T[:, j], sample_torques(POS, FORCE, d, samples),
+                                   rtol=0, atol=1e-13)
+
+
+def test_robustness_keys_rank_within_the_tolerance_by_the_residual():
+    from flatspin_jax.design.monte_carlo import P_FAST_TOLERANCE, robustness_keys
+
+    p = np.array([0.90, 0.95, 0.945, 0.80])
+    dE = np.array([1.0, 9.0, 7.0, np.nan])
+    kf, ko = robustness_keys(p, dE, p.max() - P_FAST_TOLERANCE)
+    # 0.95 and 0.945 are within 1 point of the best: the smaller residual first; then
+    # P(fast) decides; NaN (nothing recovered) sorts as +inf.
+    assert list(np.lexsort((ko, kf))) == [2, 1, 0, 3]
+    assert ko[3] == np.inf

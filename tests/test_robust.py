@@ -170,3 +170,48 @@ def test_objective_is_general_and_validates(paper_craft, samples):
         robust_search(paper_craft, W0, -1.0)
     with pytest.raises(ValueError, match="mode"):
         robust_search(paper_craft, W0, MAG, mode="mean")
+
+
+def test_robust_thruster_over_monte_carlo_samples(paper_craft):
+    """The design job's robust search over 32 Monte-Carlo samples (all four uncertainties):
+    its answer's fraction and mean residual recomputed by the diffrax evaluator on the
+    same per-sample torques, and no compass neighbour at the last step is better by the
+    ranking's keys."""
+    from flatspin_jax.design.monte_carlo import (
+        MonteCarloSpec,
+        monte_carlo_samples,
+        robustness_keys,
+        sample_torques,
+    )
+    from flatspin_jax.design.robust import judge, robust_thruster
+    from flatspin_jax.recovery.evaluate import evaluate
+
+    th = fs.Thruster((0.0, 0.0, 0.8), 20.0, (-1.0, -1.0, 0.0), cone_half_angle_deg=30.0)
+    s = monte_carlo_samples(paper_craft, MonteCarloSpec(n=32, seed=5))
+    res = robust_thruster(paper_craft, W0, th, s, (-5.8, 0.0), t_end=200.0)
+    pt, cap = res["robust"], res["fraction_cap"]
+    assert pt.fraction >= cap - 1e-12  # the best fraction of the cone, within 1 point
+    d = np.asarray(th.direction(jnp.deg2rad(jnp.asarray(pt.x))))
+    T = sample_torques(np.asarray(th.position), 20.0, d, s)
+    ev = evaluate(s.inertia, s.omega0, T, t_end=200.0)
+    fast = np.asarray(ev.code) == FAST_RECOVERY
+    assert pt.fraction == pytest.approx(fast.mean(), abs=1e-12)
+    # dE_max(inf) engine vs diffrax: 2e-8 relative on the same horizon (tests/test_grid.py)
+    assert pt.objective == pytest.approx(float(np.mean(np.asarray(ev.metrics.dE_max_final)[fast])),
+                                         rel=1e-6)
+    # The ranking: never worse than the recommended tilt under the same samples.
+    rec = res["recommended"]
+    k_rec = robustness_keys(rec.fraction, rec.objective, cap)
+    k_pt = robustness_keys(pt.fraction, pt.objective, cap)
+    assert (k_pt[0], k_pt[1]) <= (k_rec[0], k_rec[1])
+    # Local optimum: the 8 compass neighbours at the last step (0.5 deg) are no better.
+    nb = pt.x + 0.5 * np.array([[1, 0], [0, 1], [-1, 0], [0, -1],
+                                [1, 1], [1, -1], [-1, 1], [-1, -1]], float)
+    nb = nb[np.hypot(nb[:, 0], nb[:, 1]) <= 30.0]
+    dn = np.asarray(jax.vmap(lambda x: th.direction(jnp.deg2rad(x)))(jnp.asarray(nb)))
+    w = np.full((1, 32), 1 / 32)
+    frac, obj, _ = judge((s.inertia, s.omega0, 200.0),
+                         sample_torques(np.asarray(th.position), 20.0, dn, s), w, w > 0,
+                         np.array([False]), among_fast=True)
+    kf, ko = robustness_keys(frac[0], obj[0], cap)
+    assert np.all((kf > k_pt[0] - 1e-9) & ((kf > k_pt[0] + 1e-9) | (ko >= k_pt[1] - 1e-12)))

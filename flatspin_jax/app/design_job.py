@@ -10,9 +10,10 @@ Steps (each reported, each with its figure or table):
 3. the burn for that direction: the earliest cut-off after which the free motion keeps
    its nutation <= nu_max (design.burn), with the propellant it costs; beside it the
    direction that needs the least propellant;
-4. robustness: the recommended direction under inertia uncertainty and an unknown initial
-   nutation phase, beside the robust optimum and the cross-losses (design.robust's one
-   robust search);
+4. robustness: the robust direction (design.robust's one robust search, over Monte-Carlo
+   samples of the inertias, the initial nutation, the thrust error and the misalignment:
+   the best fraction of fast recoveries, then the least residual), and both it and the
+   recommended direction judged over 10^4 independent samples (design.monte_carlo);
 5. the largest normalised sensitivities (sensitivity.py);
 6. the Pareto front |T| vs dE_max(inf) and t_sep (design.pareto) with this thruster marked.
 
@@ -56,10 +57,10 @@ class DesignConfig:
     nu_max_deg: float = 5.0  # bound on the nutation after cut-off [deg]
     t_end_s: float = 200.0  # simulation horizon [s]
     robust_spread: float = 0.05  # +- relative inertia uncertainty per axis
-    robust_samples: int = 8  # inertia / nutation-phase samples
-    robust_nutation_deg: float = 1.0  # initial nutation of the sampled states [deg]
-    seed: int = 0  # of the robustness samples
-    mc_samples: int = 10_000  # Monte-Carlo samples judging the robust candidates (0: none)
+    robust_samples: int = 256  # Monte-Carlo samples of the robust search, per direction
+    robust_nutation_deg: float = 1.0  # largest initial nutation of the samples [deg]
+    seed: int = 0  # of the Monte-Carlo samples (the robust search's: seed + 1)
+    mc_samples: int = 10_000  # Monte-Carlo samples judging both candidates (0: none)
     mc_thrust_sigma: float = 0.02  # 1-sigma relative thrust error of the Monte-Carlo
     mc_misalignment_deg: float = 0.5  # 1-sigma misalignment per axis [deg]
     landscape_n: int = 21  # landscape grid per tilt axis
@@ -315,37 +316,50 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     return _clean(report)
 
 
-def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
-    """The recommended tilt under inertia uncertainty and an unknown nutation phase, and
-    the robust tilt, with the cross-losses. Robust tilt: the largest fraction of samples
-    with a fast recovery that any direction in the cone reaches (all of them when
-    possible), and among those directions the least expected dE_max(inf) (mean over the
-    samples).
+def _mc_samples(craft, cfg, n, seed):
+    """``n`` Monte-Carlo samples (design.monte_carlo) of the job's uncertainty model:
+    each inertia +- ``robust_spread``, initial nutation 0-``robust_nutation_deg`` at a
+    random phase about the flat spin's axis, thrust error and misalignment."""
+    from ..design.monte_carlo import MonteCarloSpec, monte_carlo_samples
+    from ..physics.units import rpm_to_rad_s
 
-    The search is the package's one robust search, :func:`design.robust.robust_thruster`
-    (a coarse grid over the cone judged in one engine batch, then a compass search
-    from its best point; derivative-free, see :func:`design.robust.robust_compass`).
-    """
-    import jax.numpy as jnp
-
-    from ..design.robust import robust_thruster, uncertainty_samples
-    from ..physics.states import flat_spin
-    from ..recovery.classify import MOTION_NAMES
-
-    log(f"robustness: {cfg.robust_samples} samples, inertia +-{100 * cfg.robust_spread:g} %, "
-        f"nutation {cfg.robust_nutation_deg:g} deg at random phase ...")
-    H0 = float(jnp.linalg.norm(craft.inertia * flat_spin(spin_rpm=abs(cfg.spin_rpm))))
-    samples = uncertainty_samples(craft, cfg.robust_samples, spread=cfg.robust_spread,
-                                  nutation_deg=cfg.robust_nutation_deg, seed=cfg.seed, H0=H0)
+    spec = MonteCarloSpec(n=int(n), spread=float(cfg.robust_spread),
+                          nutation_deg=float(cfg.robust_nutation_deg),
+                          thrust_sigma=float(cfg.mc_thrust_sigma),
+                          misalignment_deg=float(cfg.mc_misalignment_deg), seed=int(seed))
+    samples = monte_carlo_samples(craft, spec,
+                                  H0=float(craft.C) * rpm_to_rad_s(abs(cfg.spin_rpm)))
     if cfg.spin_rpm < 0:  # the samples nutate about +z; mirror them for a spin about -z
         samples = samples._replace(omega0=samples.omega0 * np.array([1.0, 1.0, -1.0]))
+    return samples
+
+
+def _uncertainty_text(spec) -> str:
+    return (f"each inertia +-{100 * spec.spread:g} %, initial nutation 0-"
+            f"{spec.nutation_deg:g} deg at a random phase, thrust error "
+            f"{100 * spec.thrust_sigma:g} % and misalignment {spec.misalignment_deg:g} deg "
+            "per axis (1 sigma)")
+
+
+def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
+    """The robust tilt and the recommended tilt under uncertainty. Robust tilt: the
+    package's one robust search, :func:`design.robust.robust_thruster`, over
+    ``cfg.robust_samples`` Monte-Carlo samples (seed ``cfg.seed + 1``): the best fraction
+    of fast recoveries in the cone (within design.monte_carlo.P_FAST_TOLERANCE), then the
+    least mean dE_max(inf) over the fast samples. Both tilts are then judged over
+    ``cfg.mc_samples`` independent samples (seed ``cfg.seed``), so the search's choice is
+    not judged on the samples it was chosen on."""
+    import jax.numpy as jnp
+
+    from ..design.robust import robust_thruster
+    from ..recovery.classify import MOTION_NAMES
+
+    samples = _mc_samples(craft, cfg, cfg.robust_samples, cfg.seed + 1)
+    log(f"robust search: {cfg.robust_samples} Monte-Carlo samples per direction ...")
     res = robust_thruster(craft, omega0, thruster, samples, best.tilt_deg, t_end=cfg.t_end_s)
     rp = res["recommended"]
     nominal_design = {"tilt_deg": list(map(float, rp.x)), "dE_nominal": best.dE_max_final,
-                      "dE_expected": float(np.mean(rp.dE)),
-                      "dE_worst": float(np.max(rp.dE)),
-                      "fast_fraction": float(rp.fraction)}
-    best_frac = res["best_fraction"]
+                      "dE_mean_fast": _f(rp.objective), "fast_fraction": float(rp.fraction)}
     robust = None
     if res["robust"] is not None:
         pt, nom = res["robust"], res["nominal"]
@@ -354,43 +368,35 @@ def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
                   "direction": _vec(thruster.direction(jnp.deg2rad(x))),
                   "torque": _vec(nom.torque),
                   "dE_nominal": _f(nom.dE_max_final), "motion_nominal": MOTION_NAMES[int(nom.code)],
-                  "dE_expected": float(np.mean(pt.dE)), "dE_worst": float(np.max(pt.dE)),
-                  "fast_fraction": float(pt.fraction)}
-    out = {"samples": {k: v for k, v in samples.describe().items() if k != "phase_deg"},
-           "best_fast_fraction": best_frac,
+                  "dE_mean_fast": _f(pt.objective), "fast_fraction": float(pt.fraction)}
+    out = {"samples": {"n": int(cfg.robust_samples), "seed": int(cfg.seed) + 1,
+                       **{k: v for k, v in samples.spec._asdict().items()
+                          if k not in ("n", "seed")}},
+           "best_fast_fraction": res["best_fraction"], "fraction_cap": res["fraction_cap"],
            "recommended_under_uncertainty": nominal_design, "robust_optimum": robust}
-    L = [f"Robustness ({cfg.robust_samples} samples: each inertia +-"
-         f"{100 * cfg.robust_spread:g} %, initial nutation {cfg.robust_nutation_deg:g} deg at "
-         "a random phase)",
-         "  recommended  dE_max(inf) nominal {:.4f}, expected {:.4f}, worst {:.4f} N m; fast "
-         "in {:.0f} % of the samples".format(
-             nominal_design["dE_nominal"], nominal_design["dE_expected"],
-             nominal_design["dE_worst"], 100 * nominal_design["fast_fraction"])]
+    L = [f"Robust search ({cfg.robust_samples} Monte-Carlo samples: "
+         f"{_uncertainty_text(samples.spec)})",
+         "  recommended  tilt {:+.2f}, {:+.2f} deg: fast in {:.1f} % of the samples, "
+         "dE_max(inf) mean {} N m over them".format(
+             *nominal_design["tilt_deg"], 100 * nominal_design["fast_fraction"],
+             _s4(nominal_design["dE_mean_fast"]))]
     if robust is None:
         L.append("  no direction in the cone recovers fast in any sample")
     else:
-        if best_frac < 1.0:
-            L.append(f"  no direction in the cone recovers fast in every sample; the robust "
-                     f"tilt reaches the best fraction, {100 * best_frac:.0f} % (the others "
-                     "recover slowly or not at all)")
-        loss_unc = nominal_design["dE_expected"] - robust["dE_expected"]
-        loss_nom = (robust["dE_nominal"] or math.nan) - nominal_design["dE_nominal"]
-        out["cross_loss"] = {"recommended_under_uncertainty_expected": loss_unc,
-                             "robust_at_nominal": loss_nom}
-        L += ["  robust tilt  {:+.2f}, {:+.2f} deg: dE_max(inf) nominal {:.4f}, expected "
-              "{:.4f}, worst {:.4f} N m; fast in {:.0f} %".format(
-                  *robust["tilt_deg"], robust["dE_nominal"], robust["dE_expected"],
-                  robust["dE_worst"], 100 * robust["fast_fraction"]),
-              f"  cross-loss   the recommended direction gives up {loss_unc:+.4f} N m "
-              f"(expected) under uncertainty; the robust one {loss_nom:+.4f} N m at nominal "
-              "conditions"]
-        if nominal_design["fast_fraction"] < best_frac - 1e-9:
-            L.append("  WARNING: the recommended direction recovers fast in fewer samples "
-                     "than the robust tilt; prefer the robust tilt if the inertias are "
-                     "uncertain")
+        out["cross_loss"] = {
+            "robust_at_nominal": (robust["dE_nominal"] or math.nan) - nominal_design["dE_nominal"],
+            "fast_fraction_gain": robust["fast_fraction"] - nominal_design["fast_fraction"]}
+        L += ["  robust tilt  {:+.2f}, {:+.2f} deg: fast in {:.1f} %, dE_max(inf) mean {} N m "
+              "over them; at nominal conditions {} N m ({})".format(
+                  *robust["tilt_deg"], 100 * robust["fast_fraction"],
+                  _s4(robust["dE_mean_fast"]), _s4(robust["dE_nominal"]),
+                  robust["motion_nominal"].replace("_", " ")),
+              "  (the best fraction of fast recoveries in the cone, within {:g} points, then "
+              "the least mean residual)".format(100 * (res["best_fraction"]
+                                                       - res["fraction_cap"]))]
     if cfg.mc_samples:
         cands = [("recommended", best.tilt_deg)]
-        if robust is not None:
+        if robust is not None and not np.allclose(robust["tilt_deg"], best.tilt_deg):
             cands.append(("robust", robust["tilt_deg"]))
         out["monte_carlo"], mc_lines = _monte_carlo(craft, thruster, cands, cfg, log)
         L += mc_lines
@@ -401,37 +407,31 @@ def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
 def _monte_carlo(craft, thruster, candidates, cfg, log):
     """Judge the candidate tilts [deg] over one common set of ``cfg.mc_samples`` samples
     (design.monte_carlo: inertias, nutation amplitude and phase, thrust error and
-    misalignment) with the batch engine's converged residuals; rank them by P(fast) first,
-    then the mean dE_max(inf). Returns (JSON dict, report lines)."""
+    misalignment) with the batch engine's converged residuals; rank them by
+    design.monte_carlo.robustness_keys (P(fast) first, within its tolerance, then the
+    mean dE_max(inf)). Returns (JSON dict, report lines)."""
     import jax.numpy as jnp
 
-    from ..design.monte_carlo import MonteCarloSpec, monte_carlo, monte_carlo_samples
-    from ..physics.units import rpm_to_rad_s
+    from ..design.monte_carlo import P_FAST_TOLERANCE, monte_carlo, robustness_keys
 
-    spec = MonteCarloSpec(n=int(cfg.mc_samples), spread=float(cfg.robust_spread),
-                          nutation_deg=float(cfg.robust_nutation_deg),
-                          thrust_sigma=float(cfg.mc_thrust_sigma),
-                          misalignment_deg=float(cfg.mc_misalignment_deg), seed=int(cfg.seed))
+    samples = _mc_samples(craft, cfg, cfg.mc_samples, cfg.seed)
+    spec = samples.spec
     log(f"Monte-Carlo: {spec.n} samples per candidate direction ...")
-    samples = monte_carlo_samples(craft, spec,
-                                  H0=float(craft.C) * rpm_to_rad_s(abs(cfg.spin_rpm)))
-    if cfg.spin_rpm < 0:  # the samples nutate about +z; mirror them for a spin about -z
-        samples = samples._replace(omega0=samples.omega0 * np.array([1.0, 1.0, -1.0]))
     judged = {}
     for name, tilt in candidates:
         d = np.asarray(thruster.direction(jnp.deg2rad(jnp.asarray(tilt, dtype=float))))
         r = monte_carlo(samples, np.asarray(thruster.position), float(thruster.force), d,
                         t_end=cfg.t_end_s)
         judged[name] = dict(r.to_json(), tilt_deg=[float(v) for v in tilt])
-    # P(fast) first, then the expected residual (NaN, nothing recovered, last).
-    order = sorted(judged, key=lambda k: (-judged[k]["p_fast"],
-                                          judged[k]["dE_mean"] if judged[k]["dE_mean"]
-                                          is not None else math.inf))
+    names = list(judged)
+    p = np.array([judged[k]["p_fast"] for k in names])
+    dE = np.array([math.nan if judged[k]["dE_mean"] is None else judged[k]["dE_mean"]
+                   for k in names])
+    key_f, key_o = robustness_keys(p, dE, float(np.max(p)) - P_FAST_TOLERANCE)
+    order = [names[i] for i in np.lexsort((key_o, key_f))]
     pct = f"{100 * spec.confidence:g} %"
-    L = [f"Monte-Carlo ({spec.n} samples: each inertia +-{100 * spec.spread:g} %, initial "
-         f"nutation 0-{spec.nutation_deg:g} deg at a random phase, thrust error "
-         f"{100 * spec.thrust_sigma:g} % and misalignment {spec.misalignment_deg:g} deg per axis"
-         " (1 sigma))"]
+    L = [f"Monte-Carlo ({spec.n} samples, independent of the search's: "
+         f"{_uncertainty_text(spec)})"]
     for name in judged:
         j = judged[name]
         lo, hi = j["p_fast_interval"]
@@ -440,7 +440,8 @@ def _monte_carlo(craft, thruster, candidates, cfg, log):
                      name, *j["tilt_deg"], 100 * j["p_fast"], 100 * lo, 100 * hi, pct,
                      _s4(j["dE_mean"]), _s4(j["dE_p95"]), j["elapsed_s"]))
     if len(judged) > 1:
-        L.append(f"  by P(fast), then the mean residual: the {order[0]} direction")
+        L.append(f"  by P(fast) (within {100 * P_FAST_TOLERANCE:g} points), then the mean "
+                 f"residual: the {order[0]} direction")
     return {"spec": spec._asdict(), "candidates": judged, "ranking": order}, L
 
 

@@ -39,7 +39,8 @@ from ..physics.body import Spacecraft
 from ..physics.units import rpm_to_rad_s
 
 __all__ = ["MonteCarloSpec", "MonteCarloSamples", "MonteCarloResult", "monte_carlo_samples",
-           "sample_torques", "wilson_interval", "monte_carlo"]
+           "sample_torques", "wilson_interval", "P_FAST_TOLERANCE", "robustness_keys",
+           "monte_carlo"]
 
 
 class MonteCarloSpec(NamedTuple):
@@ -119,29 +120,36 @@ def monte_carlo_samples(craft: Spacecraft, spec: MonteCarloSpec | None = None, *
 
 
 def _normal_pair(d):
-    """Two unit vectors normal to the unit vector d and to each other (rows (n, 3))."""
-    pick = np.where(np.abs(d[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]),
-                    np.array([[0.0, 1.0, 0.0]]))
+    """Two unit vectors normal to the unit vectors d (..., 3) and to each other."""
+    pick = np.where(np.abs(d[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]),
+                    np.array([0.0, 1.0, 0.0]))
     u = np.cross(d, pick)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
     return u, np.cross(d, u)
 
 
 def sample_torques(position, force, direction, samples: MonteCarloSamples) -> np.ndarray:
-    """Torques T_i = r x F s_i d_i [N m] (n, 3) of a thruster at ``position`` [m] with
-    thrust ``force`` [N] along the unit ``direction`` under the samples' thrust scales s_i
-    and misalignments (d_i = d tilted by the sampled angles, small-angle exact rotation)."""
+    """Torques T_i = r x F s_i d_i [N m] of a thruster at ``position`` [m] with thrust
+    ``force`` [N] along the unit ``direction`` under the samples' thrust scales s_i and
+    misalignments (d_i = d tilted by the sampled angles, small-angle exact rotation):
+    (n, 3) for one direction (3,), (n, m, 3) for m directions (m, 3) (every direction
+    under the same n samples: common random numbers, as the robust search compares them).
+    """
     r = np.asarray(position, float)
     d = np.asarray(direction, float)
-    d = np.broadcast_to(d / np.linalg.norm(d), (len(samples.thrust_scale), 3))
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    n = len(samples.thrust_scale)
+    lead = (n,) + (1,) * (d.ndim - 1)  # the samples' axis first, the directions' after
+    d = np.broadcast_to(d, (n,) + d.shape)
     u, v = _normal_pair(d)
-    a, b = samples.tilt[:, :1], samples.tilt[:, 1:]
+    a = samples.tilt[:, 0].reshape(lead + (1,))
+    b = samples.tilt[:, 1].reshape(lead + (1,))
     ang = np.hypot(a, b)
     # Rotation of d by the angle |(a, b)| towards the unit vector (a u + b v) / |(a, b)|.
     with np.errstate(invalid="ignore", divide="ignore"):
         e = np.where(ang > 0, (a * u + b * v) / np.where(ang > 0, ang, 1.0), 0.0)
     di = np.cos(ang) * d + np.sin(ang) * e
-    return np.cross(r, force * samples.thrust_scale[:, None] * di)
+    return np.cross(r, force * samples.thrust_scale.reshape(lead + (1,)) * di)
 
 
 def wilson_interval(k, n, confidence: float = 0.95) -> tuple[float, float]:
@@ -158,6 +166,21 @@ def wilson_interval(k, n, confidence: float = 0.95) -> tuple[float, float]:
     mid = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
     return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+P_FAST_TOLERANCE = 0.01  # P(fast) within this of the best counts as the best [-]
+
+
+def robustness_keys(p_fast, dE_mean, p_cap):
+    """The sort keys of the robustness ranking (best first: ascending), arrays:
+    ``(-min(P(fast), p_cap), mean dE_max(inf) [N m], NaN as +inf)``. With ``p_cap`` = the
+    best P(fast) - :data:`P_FAST_TOLERANCE`, every candidate within the tolerance of the
+    best ties on the first key (a few samples cannot tell them apart) and is ranked by its
+    residual; the others by P(fast). The one rule of the design job's Monte-Carlo ranking
+    and of its robust search (design.robust.robust_compass)."""
+    dE = np.asarray(dE_mean, float)
+    return (-np.minimum(np.asarray(p_fast, float), p_cap),
+            np.where(np.isfinite(dE), dE, np.inf))
 
 
 class MonteCarloResult(NamedTuple):

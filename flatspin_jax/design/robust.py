@@ -17,12 +17,13 @@ maximising the fraction of its required conditions with a fast recovery, then mi
 its objective, by a derivative-free compass search whose candidates of every round are
 judged in one batch of the Taylor engine (:func:`flatspin_jax.batch.grid.grid_evaluation`:
 the diffrax evaluator's classes and dE_max(inf) on the same horizon, ~10x faster; the
-search needs no gradient). Two
-parameterisations use it: :func:`robust_thruster` (the thruster tilt in the mounting
-cone: the design job's robust tilt) and :func:`robust_search` (the equatorial direction
-alpha [deg] of T = |T| (cos alpha, sin alpha, 0), 001 Table 2 convention, alpha < 0
-toward -y, beside the nominal optimum, :class:`RobustResult`). Each starts from the best
-point of a grid (the basin of the optimum: dE_max(inf) oscillates in alpha, 001 sec. 5).
+search needs no gradient). Two parameterisations use it: :func:`robust_thruster` (the
+thruster tilt in the mounting cone, over Monte-Carlo samples of all four uncertainties
+of design.monte_carlo, ranked as the Monte-Carlo ranks: the design job's robust tilt)
+and :func:`robust_search` (the equatorial direction alpha [deg] of T = |T| (cos alpha,
+sin alpha, 0), 001 Table 2 convention, alpha < 0 toward -y, beside the nominal optimum,
+:class:`RobustResult`). Each starts from the best point of a grid (the basin of the
+optimum: dE_max(inf) oscillates in alpha, 001 sec. 5).
 """
 
 from __future__ import annotations
@@ -242,69 +243,86 @@ class RobustPoint(NamedTuple):
     code: np.ndarray
 
 
-def judge(conditions, torques, weights, required, worst):
-    """Score the torques (N, 3) [N m] under ``conditions`` = (inertia (c, 3) [kg m^2],
-    omega0 (c, 3) [rad/s], t_end [s]) for K searches at once: ``weights`` (K, c),
-    ``required`` (K, c) bool, ``worst`` (K,) bool. Returns (fraction (K, N), objective
-    (K, N), the :class:`~flatspin_jax.batch.grid.GridEvaluation` (c, N)); one call of
-    the Taylor engine (all conditions x torques in one batch)."""
+def judge(conditions, torques, weights, required, worst, *, among_fast=False):
+    """Score the torques [N m], (N, 3) shared by every condition or (c, N, 3) per
+    condition, under ``conditions`` = (inertia (c, 3) [kg m^2], omega0 (c, 3) [rad/s],
+    t_end [s]) for K searches at once: ``weights`` (K, c), ``required`` (K, c) bool,
+    ``worst`` (K,) bool. The objective is over the weighted conditions (inf where one of
+    them does not recover), or with ``among_fast`` over those of them that recover fast
+    (inf where none does). Returns (fraction (K, N), objective (K, N), the
+    :class:`~flatspin_jax.batch.grid.GridEvaluation` (c, N)); one call of the Taylor
+    engine (all conditions x torques in one batch)."""
     inertia, omega0, t_end = conditions
-    ev = grid_evaluation(inertia[:, None, :], omega0[:, None, :], np.asarray(torques)[None],
+    T = np.asarray(torques, float)
+    ev = grid_evaluation(inertia[:, None, :], omega0[:, None, :], T if T.ndim == 3 else T[None],
                          t_end=t_end)
     dE, fast = ev.dE_max_final, ev.fast
     w = np.asarray(weights, float)[:, :, None]
     req = np.asarray(required, bool)[:, :, None]
     frac = np.sum(req & fast[None], axis=1) / np.maximum(np.sum(req, axis=1), 1)
-    finite = np.where(w > 0, np.isfinite(dE)[None], True).all(axis=1)
+    if among_fast:
+        w = w * fast[None]
+    finite = np.where(w > 0, np.isfinite(dE)[None], True).all(axis=1) & (np.sum(w, axis=1) > 0)
     dEw = np.where(np.isfinite(dE), dE, 0.0)[None]
-    mean = np.sum(w * dEw, axis=1) / np.sum(w, axis=1)
+    mean = np.sum(w * dEw, axis=1) / np.maximum(np.sum(w, axis=1), 1e-300)
     mx = np.max(np.where(w > 0, dEw, -np.inf), axis=1)
     obj = np.where(np.asarray(worst, bool)[:, None], mx, mean)
     return frac, np.where(finite, obj, np.inf), ev
 
 
 def robust_compass(conditions, torque_of: Callable, project: Callable, starts, weights,
-                   required, worst, *, step: float = 2.0, min_step: float = 0.02
-                   ) -> list[RobustPoint]:
+                   required, worst, *, step: float = 2.0, min_step: float = 0.02,
+                   fraction_cap=None, among_fast: bool = False) -> list[RobustPoint]:
     """The robust search (used by the design job and :func:`robust_search`): K searches
     side by side, each maximising first the fraction of its required conditions with a
     fast recovery, then minimising its objective (weighted mean, or max where ``worst``,
-    of dE_max(inf) [N m] over the conditions), by a compass search from ``starts`` (K, p):
+    of dE_max(inf) [N m] over the conditions; over those that recover fast with
+    ``among_fast``), by a compass search from ``starts`` (K, p):
     the 2p axis neighbours (and, for p = 2, the 4 diagonals) at ``step`` [x units],
     feasible improvements only, the step halved when none improves, down to ``min_step``.
+    Candidates are compared by :func:`~.monte_carlo.robustness_keys`: a fraction of at
+    least ``fraction_cap`` (K,) (default 1) counts as that cap, so every candidate that
+    reaches it is ranked by its objective alone.
     All candidates of all searches are judged in one engine batch per round (:func:`judge`).
-    ``torque_of(xs (N, p)) -> (N, 3)`` [N m] and ``project(xs) -> xs`` (the feasible set:
-    a box, a cone) act on numpy rows.
+    ``torque_of(xs (N, p))`` gives the torques [N m], (N, 3) or (c, N, 3) per condition
+    (as :func:`judge` takes them), and ``project(xs) -> xs`` (the feasible set: a box, a
+    cone) acts on numpy rows.
 
     Why derivative-free: fast in every sample has no smooth margin cheap enough here,
     and the objective has kinks where a sample changes class or the worst sample changes
     (the worst-case optimum often sits on one, where gradient steps stop short).
     """
+    from .monte_carlo import robustness_keys
+
     x = np.array(project(np.atleast_2d(np.asarray(starts, float))), dtype=float)
     k, p = x.shape
+    cap = np.ones(k) if fraction_cap is None else np.broadcast_to(
+        np.asarray(fraction_cap, float), (k,))
     eye = np.eye(p)
     dirs = np.concatenate([eye, -eye] + ([np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]],
                                                     float)] if p == 2 else []))
-    frac, obj, _ = judge(conditions, torque_of(x), weights, required, worst)
-    best = [(float(frac[j, j]), float(obj[j, j])) for j in range(k)]
+    frac, obj, _ = judge(conditions, torque_of(x), weights, required, worst,
+                         among_fast=among_fast)
+    best = [robustness_keys(frac[j, j], obj[j, j], cap[j]) for j in range(k)]
     h = np.full(k, float(step))
     while np.any(h >= min_step):
         active = np.flatnonzero(h >= min_step)
         cand = np.concatenate([project(x[j] + h[j] * dirs) for j in active])
         frac, obj, _ = judge(conditions, torque_of(cand), weights[active], required[active],
-                                worst[active])
+                             worst[active], among_fast=among_fast)
         for r, j in enumerate(active):
             sl = slice(r * len(dirs), (r + 1) * len(dirs))
-            fr, ob = frac[r, sl], obj[r, sl]
-            # better: a larger fraction, or the same fraction and a smaller objective
-            good = (fr > best[j][0] + 1e-9) | ((fr >= best[j][0] - 1e-9) & (ob < best[j][1]))
+            key_f, key_o = robustness_keys(frac[r, sl], obj[r, sl], cap[j])
+            # better: a larger (capped) fraction, or the same and a smaller objective
+            good = (key_f < best[j][0] - 1e-9) | ((key_f <= best[j][0] + 1e-9)
+                                                 & (key_o < best[j][1]))
             if good.any():
-                order = np.lexsort((ob, -fr))
-                i = int(next(i for i in order if good[i]))
-                x[j], best[j] = cand[sl][i], (float(fr[i]), float(ob[i]))
+                i = int(next(i for i in np.lexsort((key_o, key_f)) if good[i]))
+                x[j], best[j] = cand[sl][i], (key_f[i], key_o[i])
             else:
                 h[j] /= 2.0
-    frac, obj, ev = judge(conditions, torque_of(x), weights, required, worst)
+    frac, obj, ev = judge(conditions, torque_of(x), weights, required, worst,
+                          among_fast=among_fast)
     return [RobustPoint(x=x[j].copy(), fraction=float(frac[j, j]), objective=float(obj[j, j]),
                         dE=ev.dE_max_final[:, j], fast=ev.fast[:, j], code=ev.code[:, j])
             for j in range(k)]
@@ -423,23 +441,38 @@ def robust_search(
         curves=curves, samples=samples.describe(), converged=True, steps=0)
 
 
-def robust_thruster(craft: Spacecraft, omega0, thruster, samples: UncertaintySamples,
-                    recommended_tilt_deg, *, t_end=200.0, n_grid: int = 9,
-                    step_deg: float = 2.0, tol_deg: float = 0.02) -> dict:
-    """The robust thruster tilt [deg] (the design job's): the largest fraction of
-    ``samples`` with a fast recovery that any tilt in the mounting cone reaches, and among
-    those tilts the least expected dE_max(inf) [N m] (sample mean); plus the recommended
-    tilt judged under the same samples. :func:`robust_compass` started at the better of
-    the best point of an ``n_grid`` x ``n_grid`` grid over the cone and the recommended
-    tilt. Returns {"recommended": RobustPoint, "robust": RobustPoint or None,
-    "best_fraction", "nominal": :class:`~flatspin_jax.batch.grid.GridEvaluation` of the
-    robust tilt at the nominal craft}; the points' ``dE`` / ``fast`` / ``code`` are per
-    sample.
+def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_tilt_deg, *,
+                    t_end=200.0, n_grid: int = 7, step_deg: float = 2.0,
+                    tol_deg: float = 0.5, p_tol: float | None = None) -> dict:
+    """The robust thruster tilt [deg] (the design job's), judged over the Monte-Carlo
+    ``samples`` (:class:`~.monte_carlo.MonteCarloSamples`: inertias, nutation amplitude and
+    phase, thrust error, misalignment; every tilt under the same samples, so that tilts
+    are compared on common random numbers): the largest fraction of the samples with a
+    fast recovery that a tilt in the mounting cone reaches, where a fraction within
+    ``p_tol`` (default :data:`~.monte_carlo.P_FAST_TOLERANCE`) of the best counts as the
+    best, and among those tilts the least mean dE_max(inf) [N m] over the samples that
+    recover fast, on the horizon ``t_end`` [s] (the ranking of
+    :func:`~.monte_carlo.robustness_keys`, the design job's Monte-Carlo ranking); plus the
+    recommended tilt judged under the same samples.
+
+    :func:`robust_compass` (``step_deg`` halved down to ``tol_deg``: P(fast) from a few
+    hundred samples does not resolve finer tilts) started at the best point of an
+    ``n_grid`` x ``n_grid`` grid over the cone and the recommended tilt (which wins
+    ties). Returns {"recommended": RobustPoint, "robust": RobustPoint or None (no tilt
+    recovers fast in any sample), "best_fraction", "fraction_cap" (the best fraction of
+    the grid - ``p_tol``), "nominal": :class:`~flatspin_jax.batch.grid.GridEvaluation` of
+    the robust tilt at the nominal craft and state}; the points' ``dE`` / ``fast`` /
+    ``code`` are per sample and their ``objective`` the mean dE_max(inf) over the fast
+    samples (inf where none is fast).
     """
     from ..physics.torque import project_to_cone
-    from .thruster import Placement, cone_deg, cone_grid, placement_torques
+    from .monte_carlo import P_FAST_TOLERANCE, robustness_keys, sample_torques
+    from .thruster import Placement, cone_deg, cone_grid, placement_directions, placement_torques
 
-    n = len(samples.phase)
+    p_tol = P_FAST_TOLERANCE if p_tol is None else float(p_tol)
+    if not (math.isfinite(p_tol) and 0.0 <= p_tol < 1.0):
+        raise ValueError(f"p_tol must be in [0, 1), got {p_tol!r}")
+    n = len(samples.thrust_scale)
     # The conditions are the samples alone (the nominal craft is judged once, at the end).
     cond = (samples.inertia, samples.omega0, t_end)
     weights = np.full((1, n), 1.0 / n)
@@ -447,9 +480,10 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples: UncertaintySam
     worst = np.array([False])
     place = Placement(thruster, None)
     cone = cone_deg(thruster)
+    position, force = np.asarray(thruster.position), float(thruster.force)
 
-    def torque_of(xs):
-        return placement_torques(place, xs)
+    def torque_of(xs):  # (n samples, N tilts, 3)
+        return sample_torques(position, force, placement_directions(place, xs), samples)
 
     def project(xs):
         return np.asarray(jax.vmap(lambda t: project_to_cone(t, jnp.asarray(cone)))(
@@ -457,18 +491,21 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples: UncertaintySam
 
     rec = np.asarray(recommended_tilt_deg, float)
     grid = np.concatenate([rec[None], cone_grid(cone, n_grid)])
-    frac, obj, g = judge(cond, torque_of(grid), weights, required, worst)
+    frac, obj, g = judge(cond, torque_of(grid), weights, required, worst, among_fast=True)
     rec_pt = RobustPoint(x=rec, fraction=float(frac[0, 0]), objective=float(obj[0, 0]),
                          dE=g.dE_max_final[:, 0], fast=g.fast[:, 0], code=g.code[:, 0])
-    best_frac = float(np.max(np.where(np.isfinite(obj[0]), frac[0], 0.0)))
+    best_frac = float(np.max(frac[0]))
+    cap = best_frac - p_tol
     if best_frac <= 0:
         return {"recommended": rec_pt, "robust": None, "best_fraction": best_frac,
-                "nominal": None}
-    ok = (frac[0] >= best_frac - 1e-9) & np.isfinite(obj[0])
-    # grid[0] is the recommended tilt: it wins ties, as the job always preferred it
-    start = grid[int(np.argmin(np.where(ok, obj[0], np.inf)))]
+                "fraction_cap": cap, "nominal": None}
+    key_f, key_o = robustness_keys(frac[0], obj[0], cap)
+    # lexsort is stable: grid[0], the recommended tilt, wins ties
+    start = grid[int(np.lexsort((key_o, key_f))[0])]
     (pt,) = robust_compass(cond, torque_of, project, start[None], weights, required, worst,
-                           step=step_deg, min_step=tol_deg)
-    nominal = grid_evaluation(craft, omega0, torque_of(pt.x[None]), t_end=t_end).take(0)
+                           step=step_deg, min_step=tol_deg, fraction_cap=cap,
+                           among_fast=True)
+    nominal = grid_evaluation(craft, omega0, placement_torques(place, pt.x[None]),
+                              t_end=t_end).take(0)
     return {"recommended": rec_pt, "robust": pt, "best_fraction": max(best_frac, pt.fraction),
-            "nominal": nominal}
+            "fraction_cap": cap, "nominal": nominal}

@@ -261,19 +261,31 @@ def answer_fields(thruster: Thruster, placement: Placement, x_best, x0, run) -> 
 
 
 @eqx.filter_jit
-def _torques(placement, xs):
-    return jax.vmap(placement.torque)(xs)
+def _torques_and_directions(placement, xs):
+    return jax.vmap(lambda x: (placement.torque(x),
+                               placement.thruster.direction(jnp.deg2rad(x[:2]))))(xs)
 
 
-def placement_torques(placement: Placement, xs) -> np.ndarray:
-    """T = r x F d [N m] at the search vectors xs (N, p), numpy (N, 3). The rows are
+def _placement_rows(placement: Placement, xs):
+    """(T [N m], d) (N, 3) each at the search vectors xs (N, p), numpy. The rows are
     padded to a multiple of 1024 (copies of the last), so that the grids of every size
     share one compiled program."""
     x = np.atleast_2d(np.asarray(xs, dtype=float))
     n = x.shape[0]
     pad = -n % 1024
     x = np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) if pad else x
-    return np.asarray(_torques(placement, jnp.asarray(x, jnp.result_type(float))))[:n]
+    T, d = _torques_and_directions(placement, jnp.asarray(x, jnp.result_type(float)))
+    return np.asarray(T)[:n], np.asarray(d)[:n]
+
+
+def placement_torques(placement: Placement, xs) -> np.ndarray:
+    """T = r x F d [N m] at the search vectors xs (N, p), numpy (N, 3)."""
+    return _placement_rows(placement, xs)[0]
+
+
+def placement_directions(placement: Placement, xs) -> np.ndarray:
+    """The unit thrust directions d at the search vectors xs (N, p), numpy (N, 3)."""
+    return _placement_rows(placement, xs)[1]
 
 
 def evaluate_placements(craft, omega0, placement: Placement, xs, t_end, *,
