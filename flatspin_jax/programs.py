@@ -196,4 +196,13 @@ def call(name: str, fun: Callable, *args):
     if _LOADED[path] is None:
         return _jitted(fun)(*args)
     run, out_tree = _LOADED[path]
+    # Every argument committed to one device: the outputs of an exported program are
+    # committed, so a loop that feeds them back (an Adam step) would otherwise call it
+    # first with uncommitted and then with committed arrays, and jit compiles the same
+    # program once for each (measured: 9 s twice for the thruster search's step).
+    device = next((next(iter(x.devices())) for x in leaves
+                   if getattr(x, "committed", False) and len(x.devices()) == 1),
+                  None) or jax.local_devices()[0]
+    leaves = [x if getattr(x, "committed", False) else jax.device_put(x, device)
+              for x in leaves]
     return jax.tree.unflatten(out_tree, run(*leaves))

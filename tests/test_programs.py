@@ -90,3 +90,15 @@ def test_simulate_report_through_the_store(store):
     ts, ys = curve
     assert ts.shape == (7,) and ys.shape == (7, 3) and ts[-1] == 60.0
     np.testing.assert_allclose(ys, ref.sol.sol(ts).T, rtol=0, atol=1e-8)
+
+
+def test_feeding_outputs_back_compiles_the_program_once(store):
+    # An exported program's outputs are committed to a device; a loop that feeds them
+    # back (the Adam step) mixes them with uncommitted inputs. One compilation serves both.
+    x, y = np.arange(4.0), np.linspace(0.0, 1.0, 4)
+    out = programs.call("poly", _poly, x, y, 2)
+    assert out["s"].committed
+    again = programs.call("poly", _poly, out["s"], y, 2)
+    (run, _), = programs._LOADED.values()
+    assert run._cache_size() == 1
+    np.testing.assert_allclose(again["s"], out["s"] * y + 1.0, rtol=1e-15)
