@@ -28,7 +28,8 @@ are not in its name), a leaf whose ``repr`` holds a memory address; so it does f
 function that ``jax.export`` refuses (host callbacks). Outputs whose tree structure does
 not survive pickling (equinox modules: return their fields instead) are exported and used
 in the process but not kept. A file that cannot be read is exported again; files are
-written atomically.
+written atomically. Threads may share the folder: the first thread that needs a program
+exports and compiles it, the others wait for it (the design job runs two threads).
 
 Layer: below every other (it imports nothing from the package), so that any layer may
 route a program through it (tests/test_layout.py).
@@ -39,6 +40,7 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
+import threading
 from typing import Any, Callable
 
 import numpy as np
@@ -50,6 +52,10 @@ _SOURCE_HASH: str | None = None
 #: In this process: the jitted callables by function (no folder) and by file (folder).
 _JITTED: dict = {}
 _LOADED: dict = {}
+#: The files whose program has run once in this process (compiled), and a lock per file.
+_RAN: set = set()
+_LOCKS: dict = {}
+_LOCKS_LOCK = threading.Lock()
 
 
 def use_folder(path: str | None) -> None:
@@ -150,7 +156,7 @@ def _store(path, exp, out_tree) -> None:
             return
     except Exception:  # no flatbuffers, or an output tree that cannot be pickled
         return
-    tmp = f"{path}.{os.getpid()}.tmp"
+    tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
         with open(tmp, "wb") as fh:
@@ -180,6 +186,48 @@ def call(name: str, fun: Callable, *args):
     if key is None:
         return _jitted(fun)(*args)
     path = os.path.join(_FOLDER, f"program-{name}-{key}.bin")
+    if path not in _LOADED or path not in _RAN:
+        # One thread exports (or loads) a program and compiles it by its first run; a
+        # thread that needs the same program meanwhile waits for it instead of
+        # compiling it a second time (the design job runs two threads).
+        with _lock(path):
+            if path not in _LOADED:
+                _RAN.discard(path)
+                _prepare(path, fun, in_tree, static, specs)
+            if _LOADED[path] is not None and path not in _RAN:
+                out = _run(path, leaves)
+                _RAN.add(path)
+                return out
+    if _LOADED[path] is None:
+        return _jitted(fun)(*args)
+    return _run(path, leaves)
+
+
+def _run(path, leaves):
+    import jax
+
+    run, out_tree = _LOADED[path]
+    # Every argument committed to one device: the outputs of an exported program are
+    # committed, so a loop that feeds them back (an Adam step) would otherwise call it
+    # first with uncommitted and then with committed arrays, and jit compiles the same
+    # program once for each (measured: 9 s twice for the thruster search's step).
+    device = next((next(iter(x.devices())) for x in leaves
+                   if getattr(x, "committed", False) and len(x.devices()) == 1),
+                  None) or jax.local_devices()[0]
+    leaves = [x if getattr(x, "committed", False) else jax.device_put(x, device)
+              for x in leaves]
+    return jax.tree.unflatten(out_tree, run(*leaves))
+
+
+def _lock(path: str) -> threading.Lock:
+    with _LOCKS_LOCK:
+        return _LOCKS.setdefault(path, threading.Lock())
+
+
+def _prepare(path, fun, in_tree, static, specs) -> None:
+    """Load or export the program of ``path`` into ``_LOADED`` (None: not exportable)."""
+    import jax
+
     if path not in _LOADED:
         got = _load(path) if os.path.exists(path) else None
         if got is None:
@@ -193,16 +241,4 @@ def call(name: str, fun: Callable, *args):
         if got is not None:
             exp, out_tree = got
             _LOADED[path] = (jax.jit(exp.call), out_tree)
-    if _LOADED[path] is None:
-        return _jitted(fun)(*args)
-    run, out_tree = _LOADED[path]
-    # Every argument committed to one device: the outputs of an exported program are
-    # committed, so a loop that feeds them back (an Adam step) would otherwise call it
-    # first with uncommitted and then with committed arrays, and jit compiles the same
-    # program once for each (measured: 9 s twice for the thruster search's step).
-    device = next((next(iter(x.devices())) for x in leaves
-                   if getattr(x, "committed", False) and len(x.devices()) == 1),
-                  None) or jax.local_devices()[0]
-    leaves = [x if getattr(x, "committed", False) else jax.device_put(x, device)
-              for x in leaves]
-    return jax.tree.unflatten(out_tree, run(*leaves))
+

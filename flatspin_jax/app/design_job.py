@@ -17,7 +17,11 @@ Steps (each reported, each with its figure or table):
 5. the largest normalised sensitivities (sensitivity.py);
 6. the Pareto front |T| vs dE_max(inf) and t_sep (design.pareto) with this thruster marked.
 
-Figures go to the output folder; :func:`run_design` returns a JSON-ready dict. The
+Steps 2, 3 (its burn), 4 and 5 run in order; the least-propellant direction, the
+landscape and step 6 do not need the recommended direction and run in a second thread
+beside them (on a cold cache the two compile side by side; the numbers are those of a
+run in sequence). Figures go to the output folder; :func:`run_design` returns a
+JSON-ready dict. The
 grids, bisections and samples of every step run on the Taylor batch engine
 (batch.grid, batch.taylor), the gradient searches and the answers' margins on the
 diffrax evaluator (recovery.evaluate), so the job compiles each kind of solve once per
@@ -32,6 +36,7 @@ import math
 import numbers
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -183,15 +188,11 @@ class _Log:
 
 def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dict:
     """Run the design job (module docstring) and write its figures to ``out_dir``."""
-    import jax
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
     from ..analytic.minor_axis import critical_torque
-    from ..design.burn import burn_search, burn_trajectory, evaluate_burns
-    from ..design.sensitivity import thruster_sensitivity_table, top_sensitivities
-    from ..design.thruster import cone_landscape, thruster_search
-    from ..physics.body import Spacecraft, coast_nutation_angle
+    from ..physics.body import Spacecraft
     from ..physics.states import flat_spin
     from ..physics.torque import Thruster
     from . import plots
@@ -215,6 +216,81 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     log(f"T1* = {float(t_star):.3f} N m; nominal thruster torque |T| = "
         f"{float(jnp.linalg.norm(T0)):.3f} N m")
 
+    # The least-propellant search, the landscape and the Pareto front do not depend on
+    # the recommended direction: they run in a second thread beside the main line of
+    # steps 2-5 (XLA compiles and runs outside Python's lock, so on a cold cache the two
+    # threads compile side by side: module docstring of flatspin_jax/programs.py). Each
+    # step's numbers are those of a run in sequence; only the progress lines interleave.
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flatspin-design")
+    side = pool.submit(_side_steps, craft, omega0, thruster, cfg, log)
+    try:
+        _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max)
+        lean, land, pf = side.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    report["least_propellant"] = {k: (list(v) if isinstance(v, tuple) else v)
+                                  for k, v in lean._asdict().items()}
+    rec = report["recommended"]
+    fig = plots.plot_cone_landscape(land, optimum_tilt_deg=tuple(rec["tilt_deg"]),
+                                    path=os.path.join(out_dir, "landscape.png"))
+    plt.close(fig)
+    figures["landscape"] = os.path.join(out_dir, "landscape.png")
+    if pf is not None:
+        report["pareto"] = pf.to_json()
+        fig = plots.plot_pareto(pf, mark={"magnitude": rec["torque_magnitude"],
+                                          "dE_max_final": rec["dE_max_final"],
+                                          "t_sep": rec["events"]["t_sep"]},
+                                path=os.path.join(out_dir, "pareto.png"))
+        plt.close(fig)
+        figures["pareto"] = os.path.join(out_dir, "pareto.png")
+    report["elapsed_s"] = round(time.perf_counter() - log.t0, 1)
+    with open(os.path.join(out_dir, "design.json"), "w") as fh:
+        json.dump(_clean(report), fh, indent=1, allow_nan=False)
+    return _clean(report)
+
+
+def _side_steps(craft, omega0, thruster, cfg, log):
+    """The steps that do not need the recommended direction (run beside the others):
+    the least-propellant direction (design.burn), the objective landscape over the cone
+    (design.thruster) and the Pareto front (design.pareto; None without it). Their own
+    progress lines are left out (they would interleave with the main line's)."""
+    from ..design.burn import burn_search
+    from ..design.thruster import cone_landscape
+
+    log(f"(alongside) least-propellant direction with final nutation <= "
+        f"{cfg.nu_max_deg:g} deg ...")
+    lean = burn_search(craft, omega0, thruster, nu_max_deg=cfg.nu_max_deg, t_end=cfg.t_end_s,
+                       progress=False, n_starts=cfg.search_starts,
+                       max_steps=min(cfg.search_steps, _BURN_STEPS), tol_deg=cfg.search_tol_deg)
+    log(f"(alongside) objective landscape over the cone ({cfg.landscape_n}^2 directions) ...")
+    land = cone_landscape(craft, omega0, thruster, n=cfg.landscape_n, t_end=cfg.t_end_s)
+    pf = None
+    if cfg.pareto:
+        from ..design.pareto import pareto_front
+
+        log("(alongside) Pareto front |T| vs dE_max(inf) and t_sep ...")
+        # One start per magnitude and objective (the best grid local minimum): on the
+        # paper craft the front is the same as with three (every dE_max(inf), t_sep and
+        # alpha equal to the printed 5 digits, measured) at a third of the Adam lanes.
+        pf = pareto_front(craft, omega0, t_end=cfg.t_end_s, progress=False, max_starts=1)
+    log("(alongside) done")
+    return lean, land, pf
+
+
+def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max):
+    """Steps 2-5 of the module docstring, in order: the recommended direction, its burn
+    and trajectory figure, robustness, sensitivities (into ``report``)."""
+    import jax
+    import jax.numpy as jnp
+    import matplotlib.pyplot as plt
+
+    from ..design.burn import burn_trajectory, evaluate_burns
+    from ..design.sensitivity import thruster_sensitivity_table, top_sensitivities
+    from ..design.thruster import thruster_search
+    from ..physics.body import coast_nutation_angle, delta_E_max
+    from . import plots
+
+    progress = log.progress
     # 2. the recommended direction: least dE_max(inf) with a fast recovery.
     log("thruster direction: least residual dE_max(inf) with a fast recovery ...")
     best = thruster_search(craft, omega0, thruster, t_end=cfg.t_end_s, progress=progress,
@@ -238,7 +314,7 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     log(f"recommended tilt {best.tilt_deg[0]:+.2f}, {best.tilt_deg[1]:+.2f} deg: "
         f"dE_max(inf) = {rec['dE_max_final']:.4f} N m, t_sep = {rec['events']['t_sep']:.2f} s")
 
-    # 3. its burn, and the least-propellant direction.
+    # 3. its burn (the least-propellant direction: _side_steps).
     bm = evaluate_burns(craft, omega0, np.asarray(best.torque), nu_max=nu_max,
                         t_end=cfg.t_end_s)
     found = bool(bm.found)
@@ -250,21 +326,11 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
         "sep_margin": _f(bm.sep_margin) if found else None,
         "spin_rate_x_rpm": _f(bm.w1_at_off * 30 / math.pi) if found else None,
     }
-    log("least-propellant direction with final nutation <= "
-        f"{cfg.nu_max_deg:g} deg ...")
-    lean = burn_search(craft, omega0, thruster, nu_max_deg=cfg.nu_max_deg, t_end=cfg.t_end_s,
-                       progress=progress, n_starts=cfg.search_starts,
-                       max_steps=min(cfg.search_steps, _BURN_STEPS), tol_deg=cfg.search_tol_deg)
-    report["least_propellant"] = {k: (list(v) if isinstance(v, tuple) else v)
-                                  for k, v in lean._asdict().items()}
-
     # Trajectory with the burn cut at t_off (free motion after it) for the figure.
     t_plot = cfg.t_end_s if t_off is None else min(cfg.t_end_s, 1.5 * t_off)
     tr = burn_trajectory(craft, omega0, T, t_off if t_off is not None else cfg.t_end_s,
                          t_end=t_plot)
     ts, ys = np.asarray(tr["times"]), np.asarray(tr["omegas"])
-    from ..physics.body import delta_E_max
-
     dE = np.asarray(delta_E_max(craft, jnp.asarray(ys)))
     nu_coast = np.degrees(np.asarray(jax.vmap(lambda y: coast_nutation_angle(craft, y))(
         jnp.asarray(ys))))
@@ -274,14 +340,6 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
                                        path=os.path.join(out_dir, "trajectory.png"))
     plt.close(fig)
     figures["trajectory"] = os.path.join(out_dir, "trajectory.png")
-
-    # Objective landscape over the cone with the optimum.
-    log(f"objective landscape over the cone ({cfg.landscape_n}^2 directions) ...")
-    land = cone_landscape(craft, omega0, thruster, n=cfg.landscape_n, t_end=cfg.t_end_s)
-    fig = plots.plot_cone_landscape(land, optimum_tilt_deg=best.tilt_deg,
-                                    path=os.path.join(out_dir, "landscape.png"))
-    plt.close(fig)
-    figures["landscape"] = os.path.join(out_dir, "landscape.png")
 
     # 4. robustness.
     report["robust"] = _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures)
@@ -294,26 +352,6 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     report["sensitivity"] = table
     report["top_sensitivities"] = top_sensitivities(table, n=6)
 
-    # 6. Pareto front.
-    if cfg.pareto:
-        from ..design.pareto import pareto_front
-
-        log("Pareto front |T| vs dE_max(inf) and t_sep ...")
-        # One start per magnitude and objective (the best grid local minimum): on the
-        # paper craft the front is the same as with three (every dE_max(inf), t_sep and
-        # alpha equal to the printed 5 digits, measured) at a third of the Adam lanes.
-        pf = pareto_front(craft, omega0, t_end=cfg.t_end_s, progress=progress, max_starts=1)
-        report["pareto"] = pf.to_json()
-        fig = plots.plot_pareto(pf, mark={"magnitude": rec["torque_magnitude"],
-                                          "dE_max_final": rec["dE_max_final"],
-                                          "t_sep": rec["events"]["t_sep"]},
-                                path=os.path.join(out_dir, "pareto.png"))
-        plt.close(fig)
-        figures["pareto"] = os.path.join(out_dir, "pareto.png")
-    report["elapsed_s"] = round(time.perf_counter() - log.t0, 1)
-    with open(os.path.join(out_dir, "design.json"), "w") as fh:
-        json.dump(_clean(report), fh, indent=1, allow_nan=False)
-    return _clean(report)
 
 
 def _mc_samples(craft, cfg, n, seed):
