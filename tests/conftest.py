@@ -7,28 +7,54 @@ cache folder; tests that call ``flatspin_jax.cli.main`` in-process would turn it
 the rest of their worker and write into that folder, so the CLI's cache is off here
 (``FLATSPIN_NO_CACHE``; it is tested in a subprocess of its own, tests/test_cli.py).
 Instead every test run has a cache folder of its own, shared by its xdist workers (named
-after the run's ``PYTEST_XDIST_TESTRUNUID``; a new temporary folder without xdist): a
-program that both workers need, or that two test files build from different closures, is
-compiled once per run. It starts empty, so a run still pays every compilation once, as a
-fresh clone does.
+after the run's ``--testrunuid``, which the controller sets where it is not given; a new
+temporary folder without xdist): a program that both workers need, or that two test
+files build from different closures, is compiled once per run. It starts empty, so a
+run still pays every compilation once, as a fresh clone does, and the process that made
+it (the controller, or the one process) removes it at the end.
 """
 
 import os
+import shutil
 import tempfile
+import uuid
 
 os.environ.setdefault("FLATSPIN_NO_CACHE", "1")
 
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
-
-_run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
-_cache = (os.path.join(tempfile.gettempdir(), f"flatspin_jax_tests_{_run}") if _run
-          else tempfile.mkdtemp(prefix="flatspin_jax_tests_"))
-os.makedirs(_cache, exist_ok=True)
-jax.config.update("jax_compilation_cache_dir", _cache)
 # Only programs that take a while to compile: the small ones cost more to store and load.
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def _run_folder(uid: str) -> str:
+    return os.path.join(tempfile.gettempdir(), f"flatspin_jax_tests_{uid}")
+
+
+_OWNED: list = []  # the folder this process made and removes
+
+
+def pytest_configure(config):
+    uid = os.environ.get("PYTEST_XDIST_TESTRUNUID")  # set in an xdist worker
+    if uid is not None:
+        folder = _run_folder(uid)
+    elif getattr(config.option, "numprocesses", None):  # the xdist controller
+        if not getattr(config.option, "testrunuid", None):
+            config.option.testrunuid = uuid.uuid4().hex
+        folder = _run_folder(config.option.testrunuid)
+        _OWNED.append(folder)
+    else:  # one process
+        folder = tempfile.mkdtemp(prefix="flatspin_jax_tests_")
+        _OWNED.append(folder)
+    os.makedirs(folder, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", folder)
+
+
+def pytest_unconfigure(config):
+    for folder in _OWNED:
+        shutil.rmtree(folder, ignore_errors=True)
+
 
 import pytest  # noqa: E402
 
