@@ -17,13 +17,12 @@ Steps (each reported, each with its figure or table):
 5. the largest normalised sensitivities (sensitivity.py);
 6. the Pareto front |T| vs dE_max(inf) and t_sep (design.pareto) with this thruster marked.
 
-Steps 2, 3 (its burn), 4 and 5 run in order; the least-propellant direction, the
-landscape and step 6 do not need the recommended direction and run in a second thread
-beside them (on a cold cache the two compile side by side; the numbers are those of a
-run in sequence). Figures go to the output folder; :func:`run_design` returns a
-JSON-ready dict. The
-grids, bisections and samples of every step run on the Taylor batch engine
-(batch.grid, batch.taylor), the gradient searches and the answers' margins on the
+Steps 2, 3 (its burn) and 4 run in order; the least-propellant direction, the landscape
+and step 6, which do not need the recommended direction, and then step 5 run in a second
+thread beside them (on a cold cache the two compile side by side; the numbers are those
+of a run in sequence). Figures go to the output folder; :func:`run_design` returns a
+JSON-ready dict. The grids, bisections and samples of every step run on the Taylor batch
+engine (batch.grid, batch.taylor), the gradient searches and the answers' margins on the
 diffrax evaluator (recovery.evaluate), so the job compiles each kind of solve once per
 batch-size bucket; results pass from step to step instead of being solved again.
 """
@@ -36,7 +35,7 @@ import math
 import numbers
 import os
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -192,6 +191,7 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     import matplotlib.pyplot as plt
 
     from ..analytic.minor_axis import critical_torque
+    from ..design.sensitivity import top_sensitivities
     from ..physics.body import Spacecraft
     from ..physics.states import flat_spin
     from ..physics.torque import Thruster
@@ -222,12 +222,18 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     # threads compile side by side: module docstring of flatspin_jax/programs.py). Each
     # step's numbers are those of a run in sequence; only the progress lines interleave.
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flatspin-design")
-    side = pool.submit(_side_steps, craft, omega0, thruster, cfg, log)
+    tilt = Future()  # the recommended tilt [deg], for the sensitivities
+    side = pool.submit(_side_steps, craft, omega0, thruster, cfg, log, tilt)
     try:
-        _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max)
-        lean, land, pf = side.result()
+        _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max,
+                    tilt)
+        lean, land, pf, table = side.result()
     finally:
+        if not tilt.done():  # the main line failed before its answer: release the side
+            tilt.set_exception(RuntimeError("no recommended direction"))
         pool.shutdown(wait=True, cancel_futures=True)
+    report["sensitivity"] = table
+    report["top_sensitivities"] = top_sensitivities(table, n=6)
     report["least_propellant"] = {k: (list(v) if isinstance(v, tuple) else v)
                                   for k, v in lean._asdict().items()}
     rec = report["recommended"]
@@ -249,12 +255,17 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     return _clean(report)
 
 
-def _side_steps(craft, omega0, thruster, cfg, log):
-    """The steps that do not need the recommended direction (run beside the others):
-    the least-propellant direction (design.burn), the objective landscape over the cone
-    (design.thruster) and the Pareto front (design.pareto; None without it). Their own
-    progress lines are left out (they would interleave with the main line's)."""
+def _side_steps(craft, omega0, thruster, cfg, log, tilt):
+    """The steps run beside the main line: those that do not need the recommended
+    direction, the least-propellant direction (design.burn), the objective landscape
+    over the cone (design.thruster) and the Pareto front (design.pareto; None without
+    it), then step 5, the sensitivities (sensitivity.py) at the recommended tilt once
+    the future ``tilt`` has it. Their own progress lines are left out (they would
+    interleave with the main line's)."""
+    import jax.numpy as jnp
+
     from ..design.burn import burn_search
+    from ..design.sensitivity import thruster_sensitivity_table
     from ..design.thruster import cone_landscape
 
     log(f"(alongside) least-propellant direction with final nutation <= "
@@ -262,10 +273,15 @@ def _side_steps(craft, omega0, thruster, cfg, log):
     lean = burn_search(craft, omega0, thruster, nu_max_deg=cfg.nu_max_deg, t_end=cfg.t_end_s,
                        progress=False, n_starts=cfg.search_starts,
                        max_steps=min(cfg.search_steps, _BURN_STEPS), tol_deg=cfg.search_tol_deg)
+    def abandoned():  # the main line failed: its error is the job's, stop here
+        return tilt.done() and tilt.exception() is not None
+
+    if abandoned():
+        return None
     log(f"(alongside) objective landscape over the cone ({cfg.landscape_n}^2 directions) ...")
     land = cone_landscape(craft, omega0, thruster, n=cfg.landscape_n, t_end=cfg.t_end_s)
     pf = None
-    if cfg.pareto:
+    if cfg.pareto and not abandoned():
         from ..design.pareto import pareto_front
 
         log("(alongside) Pareto front |T| vs dE_max(inf) and t_sep ...")
@@ -273,19 +289,23 @@ def _side_steps(craft, omega0, thruster, cfg, log):
         # paper craft the front is the same as with three (every dE_max(inf), t_sep and
         # alpha equal to the printed 5 digits, measured) at a third of the Adam lanes.
         pf = pareto_front(craft, omega0, t_end=cfg.t_end_s, progress=False, max_starts=1)
+    recommended = tilt.result()
+    log("(alongside) sensitivities at the recommended direction (forward-mode Jacobian) ...")
+    table = thruster_sensitivity_table(craft, abs(cfg.spin_rpm) * math.pi / 30, thruster,
+                                       jnp.deg2rad(jnp.asarray(recommended)))
     log("(alongside) done")
-    return lean, land, pf
+    return lean, land, pf, table
 
 
-def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max):
-    """Steps 2-5 of the module docstring, in order: the recommended direction, its burn
-    and trajectory figure, robustness, sensitivities (into ``report``)."""
+def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max, tilt):
+    """Steps 2-4 of the module docstring, in order: the recommended direction (its tilt
+    [deg] also to the future ``tilt``), its burn and trajectory figure, robustness (into
+    ``report``)."""
     import jax
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
     from ..design.burn import burn_trajectory, evaluate_burns
-    from ..design.sensitivity import thruster_sensitivity_table, top_sensitivities
     from ..design.thruster import thruster_search
     from ..physics.body import coast_nutation_angle, delta_E_max
     from . import plots
@@ -311,6 +331,7 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
         "converged": bool(best.converged), "steps": int(best.steps),
     }
     report["recommended"] = rec
+    tilt.set_result(tuple(best.tilt_deg))
     log(f"recommended tilt {best.tilt_deg[0]:+.2f}, {best.tilt_deg[1]:+.2f} deg: "
         f"dE_max(inf) = {rec['dE_max_final']:.4f} N m, t_sep = {rec['events']['t_sep']:.2f} s")
 
@@ -343,15 +364,6 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
 
     # 4. robustness.
     report["robust"] = _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures)
-
-    # 5. sensitivities at the recommended direction.
-    log("sensitivities (forward-mode Jacobian) ...")
-    Omega0 = abs(cfg.spin_rpm) * math.pi / 30
-    table = thruster_sensitivity_table(craft, Omega0, thruster,
-                                       jnp.deg2rad(jnp.asarray(best.tilt_deg)))
-    report["sensitivity"] = table
-    report["top_sensitivities"] = top_sensitivities(table, n=6)
-
 
 
 def _mc_samples(craft, cfg, n, seed):
