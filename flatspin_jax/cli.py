@@ -839,7 +839,10 @@ def cmd_design(args) -> int:
     except (OSError, ValueError, TypeError) as err:
         raise CLIError(f"design: {err}") from None
     check_out_dir("--out", args.out)
-    report = run_design(cfg, args.out, progress=not (args.quiet or args.json))
+    try:
+        report = run_design(cfg, args.out, progress=not (args.quiet or args.json))
+    except ValueError as err:  # e.g. no direction in the cone recovers fast
+        raise CLIError(f"design: {err}") from None
     _emit(args, report, design_lines(report))
     return 0
 

@@ -107,8 +107,10 @@ def test_robustness_sensitivity_figures(design):
     (["design", "--cone", "95"], "cone"),
     (["design", "--inertia", "300", "200", "400"], "A < B < C"),
     (["design", "--config", "/nonexistent/cfg.json"], "No such file"),
+    # |T| = 0.16 N m, far below T1* = 16.2 N m: nothing in the cone recovers fast
+    (["design", "--force", "0.2", "--no-pareto"], "no fast recovery"),
 ])
-def test_bad_design_input_exits_2(argv, needle, capsys):
-    assert cli.main(argv) == 2
+def test_bad_design_input_exits_2(argv, needle, capsys, tmp_path):
+    assert cli.main(argv + ["--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("flatspin: error:") and needle in err and err.count("\n") == 1
