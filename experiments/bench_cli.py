@@ -21,9 +21,12 @@ events, ``/jax/core/compile/jaxpr_trace_duration`` (tracing Python to a jaxpr),
 (XLA compilation, or loading it from the persistent cache on a hit; the load alone is
 ``/jax/compilation_cache/cache_retrieval_time_sec``). Spans of one kind can nest (a jit
 traced inside another's trace), so each column is the length of the union of its spans,
-not their sum. "rest" = wall - import - trace - lower - compile: running the compiled
-programs plus Python. "import" is the time to import jax and the package. The load of the
-machine (``os.getloadavg``) is printed beside every case: the machine may be shared.
+not their sum (across threads too: ``flatspin design`` runs two, so one thread's tracing
+may overlap the other's compilation, the columns then add up to more than the wall time
+and "rest" may come out negative). "rest" = wall - import - trace - lower - compile:
+running the compiled programs plus Python. "import" is the time to import jax and the
+package. The load of the machine (``os.getloadavg``) is printed beside every case: the
+machine may be shared.
 
 Writes the table to ``experiments/results/bench_cli_cpu2.txt`` (``--out`` to change).
 """
@@ -167,6 +170,9 @@ def main(argv=None) -> int:
              + (" (design without the Pareto front)" if args.quick else ""),
              "seconds; compile includes loading from the persistent cache (load); rest = "
              "wall - import - trace - lower - compile; load1 = 1-min load average before",
+             "(flatspin design runs two threads: one thread's tracing overlaps the other's "
+             "compilation, so its columns may add up to more than the wall time and rest "
+             "may be negative)",
              head]
     for label, target, r in rows:
         rest = r["wall"] - r["import"] - r["trace"] - r["lower"] - r["compile"]
