@@ -18,13 +18,14 @@ Steps (each reported, each with its figure or table):
 6. the Pareto front |T| vs dE_max(inf) and t_sep (design.pareto) with this thruster marked.
 
 Steps 2, 3 (its burn) and 4 run in order; the least-propellant direction, the landscape
-and step 6, which do not need the recommended direction, and then step 5 run in a second
-thread beside them (on a cold cache the two compile side by side; the numbers are those
-of a run in sequence). Figures go to the output folder; :func:`run_design` returns a
-JSON-ready dict. The grids, bisections and samples of every step run on the Taylor batch
-engine (batch.grid, batch.taylor), the gradient searches and the answers' margins on the
-diffrax evaluator (recovery.evaluate), so the job compiles each kind of solve once per
-batch-size bucket; results pass from step to step instead of being solved again.
+and step 6, which do not need the recommended direction, and then step 5 and the Monte-
+Carlo of the recommended direction run in a second thread beside them (on a cold cache
+the two compile side by side; the numbers are those of a run in sequence). Figures go to
+the output folder; :func:`run_design` returns a JSON-ready dict. The grids, bisections
+and samples of every step run on the Taylor batch engine (batch.grid, batch.taylor), the
+gradient searches and the answers' margins on the diffrax evaluator (recovery.evaluate),
+so the job compiles each kind of solve once per batch-size bucket; results pass from
+step to step instead of being solved again.
 """
 
 from __future__ import annotations
@@ -226,8 +227,8 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     side = pool.submit(_side_steps, craft, omega0, thruster, cfg, log, tilt)
     try:
         _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max,
-                    tilt)
-        lean, land, pf, table = side.result()
+                    tilt, lambda: side.result()[4])
+        lean, land, pf, table, _ = side.result()
     finally:
         if not tilt.done():  # the main line failed before its answer: release the side
             tilt.set_exception(RuntimeError("no recommended direction"))
@@ -259,23 +260,24 @@ def _side_steps(craft, omega0, thruster, cfg, log, tilt):
     """The steps run beside the main line: those that do not need the recommended
     direction, the least-propellant direction (design.burn), the objective landscape
     over the cone (design.thruster) and the Pareto front (design.pareto; None without
-    it), then step 5, the sensitivities (sensitivity.py) at the recommended tilt once
-    the future ``tilt`` has it. Their own progress lines are left out (they would
-    interleave with the main line's)."""
+    it), then, once the future ``tilt`` has the recommended tilt, step 5 (the
+    sensitivities, sensitivity.py) and the Monte-Carlo of the recommended direction
+    (:func:`_mc_judge`; None without it). Their own progress lines are left out (they
+    would interleave with the main line's)."""
     import jax.numpy as jnp
 
     from ..design.burn import burn_search
     from ..design.sensitivity import thruster_sensitivity_table
     from ..design.thruster import cone_landscape
 
+    def abandoned():  # the main line failed: its error is the job's, stop here
+        return tilt.done() and tilt.exception() is not None
+
     log(f"(alongside) least-propellant direction with final nutation <= "
         f"{cfg.nu_max_deg:g} deg ...")
     lean = burn_search(craft, omega0, thruster, nu_max_deg=cfg.nu_max_deg, t_end=cfg.t_end_s,
                        progress=False, n_starts=cfg.search_starts,
                        max_steps=min(cfg.search_steps, _BURN_STEPS), tol_deg=cfg.search_tol_deg)
-    def abandoned():  # the main line failed: its error is the job's, stop here
-        return tilt.done() and tilt.exception() is not None
-
     if abandoned():
         return None
     log(f"(alongside) objective landscape over the cone ({cfg.landscape_n}^2 directions) ...")
@@ -293,14 +295,21 @@ def _side_steps(craft, omega0, thruster, cfg, log, tilt):
     log("(alongside) sensitivities at the recommended direction (forward-mode Jacobian) ...")
     table = thruster_sensitivity_table(craft, abs(cfg.spin_rpm) * math.pi / 30, thruster,
                                        jnp.deg2rad(jnp.asarray(recommended)))
+    mc = None
+    if cfg.mc_samples:
+        log(f"(alongside) Monte-Carlo of the recommended direction ({cfg.mc_samples} "
+            "samples) ...")
+        mc = _mc_judge(craft, thruster, recommended, cfg)
     log("(alongside) done")
-    return lean, land, pf, table
+    return lean, land, pf, table, mc
 
 
-def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max, tilt):
+def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max, tilt,
+                recommended_mc):
     """Steps 2-4 of the module docstring, in order: the recommended direction (its tilt
     [deg] also to the future ``tilt``), its burn and trajectory figure, robustness (into
-    ``report``)."""
+    ``report``; ``recommended_mc()`` waits for the side thread's Monte-Carlo of the
+    recommended direction)."""
     import jax
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
@@ -363,7 +372,7 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
     figures["trajectory"] = os.path.join(out_dir, "trajectory.png")
 
     # 4. robustness.
-    report["robust"] = _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures)
+    report["robust"] = _robustness(craft, omega0, thruster, best, cfg, log, recommended_mc)
 
 
 def _mc_samples(craft, cfg, n, seed):
@@ -391,7 +400,7 @@ def _uncertainty_text(spec) -> str:
             "per axis (1 sigma)")
 
 
-def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
+def _robustness(craft, omega0, thruster, best, cfg, log, recommended_mc):
     """The robust tilt and the recommended tilt under uncertainty. Robust tilt: the
     package's one robust search, :func:`design.robust.robust_thruster`, over
     ``cfg.robust_samples`` Monte-Carlo samples (seed ``cfg.seed + 1``): the best fraction
@@ -445,34 +454,41 @@ def _robustness(craft, omega0, thruster, best, cfg, log, out_dir, figures):
               "the least mean residual)".format(100 * (res["best_fraction"]
                                                        - res["fraction_cap"]))]
     if cfg.mc_samples:
-        cands = [("recommended", best.tilt_deg)]
+        log(f"Monte-Carlo: {cfg.mc_samples} samples per candidate direction (the "
+            "recommended one alongside) ...")
+        judged = {}
         if robust is not None and not np.allclose(robust["tilt_deg"], best.tilt_deg):
-            cands.append(("robust", robust["tilt_deg"]))
-        out["monte_carlo"], mc_lines = _monte_carlo(craft, thruster, cands, cfg, log)
+            judged["robust"], _ = _mc_judge(craft, thruster, robust["tilt_deg"], cfg)
+        judged["recommended"], spec = recommended_mc()
+        judged = {k: judged[k] for k in ("recommended", "robust") if k in judged}
+        out["monte_carlo"], mc_lines = _mc_ranking(judged, spec)
         L += mc_lines
     out["lines"] = L
     return out
 
 
-def _monte_carlo(craft, thruster, candidates, cfg, log):
-    """Judge the candidate tilts [deg] over one common set of ``cfg.mc_samples`` samples
-    (design.monte_carlo: inertias, nutation amplitude and phase, thrust error and
-    misalignment) with the batch engine's converged residuals; rank them by
-    design.monte_carlo.robustness_keys (P(fast) first, within its tolerance, then the
-    mean dE_max(inf)). Returns (JSON dict, report lines)."""
+def _mc_judge(craft, thruster, tilt, cfg):
+    """The tilt [deg] judged over the job's ``cfg.mc_samples`` Monte-Carlo samples (seed
+    ``cfg.seed``: every candidate under the same samples; design.monte_carlo: inertias,
+    nutation amplitude and phase, thrust error and misalignment) with the batch engine's
+    converged residuals. Returns (JSON dict, the samples' spec)."""
     import jax.numpy as jnp
 
-    from ..design.monte_carlo import P_FAST_TOLERANCE, monte_carlo, robustness_keys
+    from ..design.monte_carlo import monte_carlo
 
     samples = _mc_samples(craft, cfg, cfg.mc_samples, cfg.seed)
-    spec = samples.spec
-    log(f"Monte-Carlo: {spec.n} samples per candidate direction ...")
-    judged = {}
-    for name, tilt in candidates:
-        d = np.asarray(thruster.direction(jnp.deg2rad(jnp.asarray(tilt, dtype=float))))
-        r = monte_carlo(samples, np.asarray(thruster.position), float(thruster.force), d,
-                        t_end=cfg.t_end_s)
-        judged[name] = dict(r.to_json(), tilt_deg=[float(v) for v in tilt])
+    d = np.asarray(thruster.direction(jnp.deg2rad(jnp.asarray(tilt, dtype=float))))
+    r = monte_carlo(samples, np.asarray(thruster.position), float(thruster.force), d,
+                    t_end=cfg.t_end_s)
+    return dict(r.to_json(), tilt_deg=[float(v) for v in tilt]), samples.spec
+
+
+def _mc_ranking(judged, spec):
+    """Rank the judged candidates ({name: :func:`_mc_judge` dict}) by
+    design.monte_carlo.robustness_keys (P(fast) first, within its tolerance, then the
+    mean dE_max(inf)). Returns (JSON dict, report lines)."""
+    from ..design.monte_carlo import P_FAST_TOLERANCE, robustness_keys
+
     names = list(judged)
     p = np.array([judged[k]["p_fast"] for k in names])
     dE = np.array([math.nan if judged[k]["dE_mean"] is None else judged[k]["dE_mean"]
