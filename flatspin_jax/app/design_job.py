@@ -219,11 +219,13 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
 
     # The least-propellant search, the landscape and the Pareto front do not depend on
     # the recommended direction: they run in a second thread beside the main line of
-    # steps 2-5 (XLA compiles and runs outside Python's lock, so on a cold cache the two
-    # threads compile side by side: module docstring of flatspin_jax/programs.py). Each
-    # step's numbers are those of a run in sequence; only the progress lines interleave.
+    # steps 2-4, followed there by the sensitivities and the recommended direction's
+    # Monte-Carlo once the main line has the direction (XLA compiles and runs outside
+    # Python's lock, so the two threads compile and compute side by side; one thread
+    # compiles a program both need: flatspin_jax/programs.py). Each step's numbers are
+    # those of a run in sequence; only the progress lines interleave.
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flatspin-design")
-    tilt = Future()  # the recommended tilt [deg], for the sensitivities
+    tilt = Future()  # the recommended tilt [deg], for the side thread's last two steps
     side = pool.submit(_side_steps, craft, omega0, thruster, cfg, log, tilt)
     try:
         _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max,
