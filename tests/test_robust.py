@@ -215,3 +215,6 @@ def test_robust_thruster_over_monte_carlo_samples(paper_craft):
                          np.array([False]), among_fast=True)
     kf, ko = robustness_keys(frac[0], obj[0], cap)
     assert np.all((kf > k_pt[0] - 1e-9) & ((kf > k_pt[0] + 1e-9) | (ko >= k_pt[1] - 1e-12)))
+    # The inertia/phase samples of robust_search are not enough: a clear error.
+    with pytest.raises(ValueError, match="Monte-Carlo samples"):
+        robust_thruster(paper_craft, W0, th, uncertainty_samples(paper_craft, 2), (-5.8, 0.0))

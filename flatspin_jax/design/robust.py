@@ -469,6 +469,9 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_ti
     from .monte_carlo import P_FAST_TOLERANCE, robustness_keys, sample_torques
     from .thruster import Placement, cone_deg, cone_grid, placement_directions, placement_torques
 
+    if not all(hasattr(samples, f) for f in ("inertia", "omega0", "thrust_scale", "tilt")):
+        raise ValueError("samples must be Monte-Carlo samples (design.monte_carlo."
+                         f"monte_carlo_samples), got {type(samples).__name__}")
     p_tol = P_FAST_TOLERANCE if p_tol is None else float(p_tol)
     if not (math.isfinite(p_tol) and 0.0 <= p_tol < 1.0):
         raise ValueError(f"p_tol must be in [0, 1), got {p_tol!r}")
