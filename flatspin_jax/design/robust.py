@@ -301,15 +301,22 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
     eye = np.eye(p)
     dirs = np.concatenate([eye, -eye] + ([np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]],
                                                     float)] if p == 2 else []))
-    frac, obj, _ = judge(conditions, torque_of(x), weights, required, worst,
-                         among_fast=among_fast)
+    frac, obj, ev = judge(conditions, torque_of(x), weights, required, worst,
+                          among_fast=among_fast)
+
+    def point(j, xj, fr, ob, ev, col):  # search j's point, as judged (no second solve)
+        return RobustPoint(x=xj.copy(), fraction=float(fr), objective=float(ob),
+                           dE=ev.dE_max_final[:, col], fast=ev.fast[:, col],
+                           code=ev.code[:, col])
+
+    pts = [point(j, x[j], frac[j, j], obj[j, j], ev, j) for j in range(k)]
     best = [robustness_keys(frac[j, j], obj[j, j], cap[j]) for j in range(k)]
     h = np.full(k, float(step))
     while np.any(h >= min_step):
         active = np.flatnonzero(h >= min_step)
         cand = np.concatenate([project(x[j] + h[j] * dirs) for j in active])
-        frac, obj, _ = judge(conditions, torque_of(cand), weights[active], required[active],
-                             worst[active], among_fast=among_fast)
+        frac, obj, ev = judge(conditions, torque_of(cand), weights[active], required[active],
+                              worst[active], among_fast=among_fast)
         for r, j in enumerate(active):
             sl = slice(r * len(dirs), (r + 1) * len(dirs))
             key_f, key_o = robustness_keys(frac[r, sl], obj[r, sl], cap[j])
@@ -319,13 +326,11 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
             if good.any():
                 i = int(next(i for i in np.lexsort((key_o, key_f)) if good[i]))
                 x[j], best[j] = cand[sl][i], (key_f[i], key_o[i])
+                c = sl.start + i
+                pts[j] = point(j, x[j], frac[r, c], obj[r, c], ev, c)
             else:
                 h[j] /= 2.0
-    frac, obj, ev = judge(conditions, torque_of(x), weights, required, worst,
-                          among_fast=among_fast)
-    return [RobustPoint(x=x[j].copy(), fraction=float(frac[j, j]), objective=float(obj[j, j]),
-                        dE=ev.dE_max_final[:, j], fast=ev.fast[:, j], code=ev.code[:, j])
-            for j in range(k)]
+    return pts
 
 
 def robust_search(
