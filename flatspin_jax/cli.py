@@ -730,7 +730,10 @@ def cmd_optimize(args) -> int:
     if args.objective == "residual":
         if not args.magnitude > 0:
             raise CLIError(f"--magnitude must be positive [N m], got {args.magnitude:g}")
-        r = residual_search(craft, omega0, float(args.magnitude), progress=verbose)
+        try:
+            r = residual_search(craft, omega0, float(args.magnitude), progress=verbose)
+        except ValueError as err:  # no direction at this |T| recovers fast
+            raise CLIError(f"optimize: {err}") from None
         payload = {"objective": "residual", "magnitude": float(args.magnitude),
                    "alpha_deg": r.alpha_deg, "torque": list(r.torque),
                    "dE_max_final": _num(r.dE_max_final), "t_sep": _num(r.t_sep),

@@ -45,7 +45,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["call", "use_folder", "source_hash"]
+__all__ = ["call", "prefetch", "use_folder", "source_hash"]
 
 _FOLDER: str | None = None
 _SOURCE_HASH: str | None = None
@@ -167,6 +167,20 @@ def _store(path, exp, out_tree) -> None:
             os.remove(tmp)
 
 
+def _place(name, fun, args):
+    """(file path or None where the key cannot describe the program, array leaves, their
+    tree, the static part, the leaves' specs) of ``fun(*args)``."""
+    import equinox as eqx
+    import jax
+
+    dynamic, static = eqx.partition(args, eqx.is_array)
+    leaves, in_tree = jax.tree.flatten(dynamic)
+    specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
+    key = _key(name, fun, in_tree, static, specs)
+    path = None if key is None else os.path.join(_FOLDER, f"program-{name}-{key}.bin")
+    return path, leaves, in_tree, static, specs
+
+
 def call(name: str, fun: Callable, *args):
     """``fun(*args)`` compiled as by ``equinox.filter_jit`` (arrays traced, the other
     leaves static), through a program file in the folder of :func:`use_folder` where one
@@ -176,16 +190,9 @@ def call(name: str, fun: Callable, *args):
     ``equinox.filter_jit(fun)(*args)``."""
     if _FOLDER is None:
         return _jitted(fun)(*args)
-    import equinox as eqx
-    import jax
-
-    dynamic, static = eqx.partition(args, eqx.is_array)
-    leaves, in_tree = jax.tree.flatten(dynamic)
-    specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
-    key = _key(name, fun, in_tree, static, specs)
-    if key is None:
+    path, leaves, in_tree, static, specs = _place(name, fun, args)
+    if path is None:
         return _jitted(fun)(*args)
-    path = os.path.join(_FOLDER, f"program-{name}-{key}.bin")
     if path not in _LOADED or path not in _RAN:
         # One thread exports (or loads) a program and compiles it by its first run; a
         # thread that needs the same program meanwhile waits for it instead of
@@ -201,6 +208,35 @@ def call(name: str, fun: Callable, *args):
     if _LOADED[path] is None:
         return _jitted(fun)(*args)
     return _run(path, leaves)
+
+
+def prefetch(name: str, fun: Callable, *args) -> threading.Thread | None:
+    """Start :func:`call` ``(name, fun, *args)`` in a background thread and return it
+    (None where no folder is set: the library compiles nothing ahead; None where the
+    program is not kept, has run already or is being compiled), its output
+    discarded: a caller that knows the shapes of a program it will need later (an Adam
+    step, whose starts come from an engine grid) lets XLA compile it while the caller's
+    own thread works. When the caller reaches the same call it waits for that thread's
+    compilation instead of doing a second one (the lock of :func:`call`). ``args`` must
+    be valid inputs (the program runs once on them); an error in the thread is dropped,
+    the caller's own call then meets it again."""
+    if _FOLDER is None:
+        return None
+    path = _place(name, fun, args)[0]
+    if path is None or path in _RAN or _lock(path).locked():
+        return None  # not kept, already compiled, or being compiled
+
+    def run():
+        try:
+            call(name, fun, *args)
+        except Exception:  # the caller's own call reports it
+            pass
+
+    # Not a daemon: the interpreter waits for the compilation at exit instead of killing
+    # a thread inside XLA (which aborts the process).
+    thread = threading.Thread(target=run, name=f"prefetch-{name}")
+    thread.start()
+    return thread
 
 
 def _run(path, leaves):

@@ -37,13 +37,19 @@ def test_residual_optimum_matches_brute_force_scan(paper_craft, result):
     assert result.dE_max_final == pytest.approx(1.135, rel=0.01)
 
 
-def test_residual_search_uses_every_start_and_stays_fast(result):
-    assert len(result.finals_deg) == 4
+def test_residual_search_starts_at_grid_minima_and_stays_fast(result):
+    # Every lane starts at a local minimum of the grid inside a fast interval (refined on
+    # the engine's local grids) and ends inside the same interval.
+    assert 1 <= len(result.starts_deg) <= 3
+    assert len(result.finals_deg) == len(result.starts_deg)
     lo, hi = result.fast_intervals_deg[0]
-    assert all(lo <= a <= hi for a in result.finals_deg)
+    assert all(lo <= a <= hi for a in result.starts_deg + result.finals_deg)
     # The fast zone at 16 N m ends near -alpha = 62-63 deg (001 Table 2: 65 deg is slow).
     assert 60.0 <= hi < 65.0
-    assert sum(abs(a - 50.8) < 0.5 for a in result.finals_deg) >= 2
+    # The best start is within a few hundredths of a degree of the optimum, so Adam
+    # moves it little (the starts' refinement is to 0.02 deg, 2 grid levels of 2 deg).
+    assert min(abs(a + result.alpha_deg) for a in result.starts_deg) < 0.05
+    assert result.converged and result.steps < 20
 
 
 def test_residual_search_rejects_bad_magnitude(paper_craft):
@@ -75,10 +81,10 @@ def test_forward_mode_gradient_of_the_searches_matches_central_differences(paper
 
 
 def test_a_second_search_compiles_nothing(paper_craft, result):
-    # The loss is a module-level function with its data as arguments and the evaluator is
-    # one padded kernel, so a second residual search of the same shapes (other starts,
-    # other step budget: data, not static) neither traces the Adam step again nor
-    # compiles anything: the fixture's search already compiled every program it needs.
+    # The loss is a module-level function with its data as arguments, the lanes are padded
+    # to max_starts and the engine's batches to a size bucket, so a second residual search
+    # (another step size and budget: data, not static) neither traces the Adam step again
+    # nor compiles anything: the fixture's search already compiled every program it needs.
     from jax import monitoring
 
     from flatspin_jax.design.adam import step_traces
@@ -95,9 +101,9 @@ def test_a_second_search_compiles_nothing(paper_craft, result):
     monitoring.register_event_duration_secs_listener(listen)
     try:
         again = residual_search(paper_craft, fs.flat_spin(spin_rpm=5.0), 16.0,
-                                starts_deg=(41.0, 48.0, 55.0, 59.0), max_steps=3)
+                                learning_rate=0.05, max_steps=2)
     finally:
         monitoring.unregister_event_duration_listener(listen)
-    assert again.steps == 3
+    assert again.steps == 2
     assert step_traces(polar_loss) == traces
     assert compiles == []

@@ -102,3 +102,23 @@ def test_feeding_outputs_back_compiles_the_program_once(store):
     (run, _), = programs._LOADED.values()
     assert run._cache_size() == 1
     np.testing.assert_allclose(again["s"], out["s"] * y + 1.0, rtol=1e-15)
+
+
+def test_prefetch_compiles_in_the_background_once(store, monkeypatch):
+    # A prefetched program is exported and compiled by the background thread; the caller's
+    # own call then runs it without a second compilation, and a second prefetch of a
+    # program that has run starts nothing. Without a folder nothing happens.
+    monkeypatch.setattr(programs, "_RAN", set())
+    x, y = np.arange(5.0), np.linspace(0.0, 1.0, 5)
+    thread = programs.prefetch("poly", _poly, x, y, 2)
+    assert thread is not None
+    thread.join()
+    (run, _), = programs._LOADED.values()
+    assert run._cache_size() == 1
+    out = programs.call("poly", _poly, x + 1.0, y, 2)
+    assert run._cache_size() == 1
+    np.testing.assert_allclose(out["s"], (x + 1.0) * y + 1.0, rtol=1e-15)
+    assert programs.prefetch("poly", _poly, x, y, 2) is None
+    assert len(list(store.iterdir())) == 1
+    programs.use_folder(None)
+    assert programs.prefetch("poly", _poly, x, y, 2) is None

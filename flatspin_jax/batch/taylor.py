@@ -1219,6 +1219,13 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
         tp.update({key: jnp.asarray(v, dtype) for key, v in tail.items()})
     live = put(n_live)
     if nd == 1:
+        # The event refinement that follows the lanes compiles meanwhile in the background
+        # where a command keeps its programs (flatspin_jax/programs.py): one dummy record.
+        w = w0_np if w0_np.ndim == 1 else w0_np[0]
+        cdt = np.result_type(npdt, np.complex64)
+        _locate_host(np.asarray([w[0] + 1j * w[1]], cdt), np.asarray([w[2] + 0j], cdt),
+                     np.zeros(1, npdt), np.full(1, 1e-3, npdt), m[:1], np.zeros(1, bool),
+                     k if kc is None else kc[:1], order, double, devices[0], prefetch=True)
         out, _ = programs.call("taylor_lanes", _lanes_program, *cols, w0_arg, k_arg, te, tp,
                                live, kw)
     else:
@@ -1356,9 +1363,10 @@ def _locate_program(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, kw):
     return _locate(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, **kw)
 
 
-def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device):
+def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device, prefetch=False):
     """Refine the records in blocks of :data:`LOCATE_BLOCK` (the last padded with copies
-    of the last record).
+    of the last record). ``prefetch``: compile the block's program in the background
+    instead (:func:`flatspin_jax.programs.prefetch`), return None.
 
     ``kind``: the condition of each record (:func:`_locate`; a bool array: the crossing
     or a w1 minimum). ``k``: the shared coefficients (three scalars) or per-record ones,
@@ -1385,8 +1393,11 @@ def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device):
                           kind[blk])]
         kb = (tuple(jax.device_put(np.ascontiguousarray(k[blk, i]), device)
                     for i in range(3)) if per_k else k)
-        out.append(programs.call("taylor_locate", _locate_program, *args, kb,
-                                 dict(order=order, iters=12 if double else 8)))
+        kw = dict(order=order, iters=12 if double else 8)
+        if prefetch:
+            programs.prefetch("taylor_locate", _locate_program, *args, kb, kw)
+            return None
+        out.append(programs.call("taylor_locate", _locate_program, *args, kb, kw))
     return np.concatenate([np.asarray(r) for r in out])[:n]
 
 

@@ -42,8 +42,8 @@ import optax
 from .. import programs
 from ..recovery.simulate import SolverOptions
 
-__all__ = ["AdamOptions", "AdamRun", "projected_adam", "FORWARD", "forward_grad",
-           "clip_to_box", "step_traces"]
+__all__ = ["AdamOptions", "AdamRun", "projected_adam", "prefetch_step", "FORWARD",
+           "forward_grad", "clip_to_box", "step_traces"]
 
 
 @dataclass(frozen=True)
@@ -153,6 +153,35 @@ def _project_all(project, x, lanes, data):
     return jax.vmap(project, in_axes=(0, 0, None))(x, lanes, data)
 
 
+def _first_step_inputs(project, x0, lanes, data, opts):
+    """(hyper, x, state, lanes, scale, best_x, best_v) of the first step from starts x0."""
+    x = jnp.asarray(x0, dtype=jnp.result_type(float))
+    if x.ndim != 2:
+        raise ValueError(f"starts must have shape (n, p), got {x.shape}")
+    n_lanes = x.shape[0]
+    if lanes is None:  # vmap needs an axis: one dummy entry per lane
+        lanes = jnp.zeros((n_lanes,))
+    hyper = opts.hyper()
+    state = jax.vmap(_optimizer(hyper).init)(x)
+    x = _project_all(project, x, lanes, data)
+    scale = jnp.ones(n_lanes, x.dtype)
+    return hyper, x, state, lanes, scale, x, jnp.full(n_lanes, jnp.inf, x.dtype)
+
+
+def prefetch_step(loss: Callable, x0, project: Callable, lanes=None, data=None, *,
+                  options: AdamOptions | None = None):
+    """Compile the step of a later :func:`projected_adam` run in a background thread
+    (:func:`flatspin_jax.programs.prefetch`: where a command keeps its programs; otherwise
+    nothing happens). ``x0``, ``lanes``, ``data``: any valid inputs of the later run's
+    shapes and dtypes (their values are not used again), ``options`` plain or guarded as
+    the later run's. Returns the thread or None."""
+    opts = AdamOptions() if options is None else options
+    hyper, x, state, lanes, scale, best_x, best_v = _first_step_inputs(project, x0, lanes, data,
+                                                                       opts)
+    return programs.prefetch("adam_step", _step, loss, project, opts.jump is not None, hyper, x,
+                             state, lanes, data, scale, best_x, best_v)
+
+
 def projected_adam(
     loss: Callable,
     x0,
@@ -174,17 +203,8 @@ def projected_adam(
     recompile). ``progress=True`` prints one line every ``every`` steps (and the first).
     """
     opts = AdamOptions() if options is None else options
-    x = jnp.asarray(x0, dtype=jnp.result_type(float))
-    if x.ndim != 2:
-        raise ValueError(f"starts must have shape (n, p), got {x.shape}")
-    n_lanes = x.shape[0]
-    if lanes is None:  # vmap needs an axis: one dummy entry per lane
-        lanes = jnp.zeros((n_lanes,))
-    hyper = opts.hyper()
-    state = jax.vmap(_optimizer(hyper).init)(x)
-    x = _project_all(project, x, lanes, data)
-    scale = jnp.ones(n_lanes, x.dtype)
-    best_x, best_v = x, jnp.full(n_lanes, jnp.inf, x.dtype)
+    hyper, x, state, lanes, scale, best_x, best_v = _first_step_inputs(project, x0, lanes, data,
+                                                                       opts)
     converged, n, history = False, 0, []
     val = None
     for n in range(1, int(opts.max_steps) + 1):
