@@ -977,7 +977,8 @@ def residual_batch(
     :func:`classify_batch` (per-case craft and states, T1 < 0 run as the mirror, whose
     tail estimates are those of the original motion: E and H^2 are the same), except
     ``lanes`` (default the largest power of two <= N per device, / 16, in [64, 1024]: the
-    lanes' lengths differ far more; ``lanes`` sets the first pass's, the second pass takes
+    lanes' lengths differ far more; with one horizon, ``t_cap = t_end``, a quarter of that
+    power of two, in [64, 1024]; ``lanes`` sets the first pass's, the second pass takes
     the default for its own number of cases, module docstring "The tail") and
     ``schedule``, which may also be an array (N,) of expected lengths, run longest first
     (NaN first), e.g. the crossing times ``classify_batch(...).t_sep`` (a late crossing needs a
@@ -1176,10 +1177,18 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
     size = _bucket(per)
     if lanes is None and tail is None:  # measured on the 128^2 and 256^2 zone maps (2-core CPU)
         lanes = int(min(2048, max(256, (size // 2) // 8)))
+    elif lanes is None and tail["t_cap"] == t_end:
+        # One horizon (the design searches' grids, batch/grid.py): every lane runs to
+        # t_end, so lanes of about equal length; more lanes per case, fewer lock-step
+        # iterations (measured on 2 cores, 200 s, perturbed paper craft: 2048 cases 0.46 s
+        # with 512 lanes against 0.73 s with 128, 7680 cases 1.81 s with 1024 against 2.19 s
+        # with 256; 46 cases 0.075 s with 128 against 0.071 s with 64).
+        lanes = int(min(1024, max(64, size // 8)))
     elif lanes is None:
         # The tail's lanes differ in length by 20x (a 3200 s horizon against 200 s) and
         # the batch takes at least as many lock-step iterations as its longest lane:
-        # fewer lanes per case (measured on the recovering cells of a 64^2 map).
+        # fewer lanes per case (measured on the recovering cells of a 64^2 map; and on
+        # 10^4 Monte-Carlo cases to 800 s: 4.8 s with 512 lanes, 5.3 s with 1024).
         lanes = int(min(1024, max(64, (size // 2) // 16)))
     kw = dict(order=order, tol=float(tol), lanes=int(max(1, min(lanes, size))),
               refill_every=int(refill_every), max_iters=int(max_iters),

@@ -211,7 +211,7 @@ def projected_adam(
         x_new, state, scale, best_x, best_v, val = programs.call(
             "adam_step", _step, loss, project, opts.jump is not None, hyper, x, state, lanes,
             data, scale, best_x, best_v)
-        moved = np.max(np.abs(np.asarray(x_new - x)), axis=1)
+        moved = np.max(np.abs(np.asarray(x_new) - np.asarray(x)), axis=1)  # on the host
         x = x_new
         history.append(np.asarray(val))
         if progress and (n % every == 0 or n == 1):

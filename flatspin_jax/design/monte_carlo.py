@@ -94,10 +94,7 @@ def monte_carlo_samples(craft: Spacecraft, spec: MonteCarloSpec | None = None, *
     """Draw ``spec.n`` samples (module docstring; default :class:`MonteCarloSpec`()). ``H0``
     [N m s] defaults to the nominal craft's 5 rpm flat spin, C x 5 rpm (the papers' initial
     state)."""
-    import jax
-    import jax.numpy as jnp
-
-    from ..physics.states import nutated_state
+    from ..physics.states import nutated_states
     from .robust import uncertainty_samples
 
     spec = (MonteCarloSpec() if spec is None else spec).check()
@@ -111,9 +108,8 @@ def monte_carlo_samples(craft: Spacecraft, spec: MonteCarloSpec | None = None, *
     phase = rng.uniform(0.0, 2.0 * math.pi, size=spec.n)
     scale = 1.0 + spec.thrust_sigma * rng.standard_normal(spec.n)
     tilt = math.radians(spec.misalignment_deg) * rng.standard_normal((spec.n, 2))
-    batch = Spacecraft(*(jnp.asarray(base.inertia[:, j]) for j in range(3)))
-    omega0 = jax.jit(jax.vmap(lambda c, nu, p: nutated_state(c, H0, nu, p)))(
-        batch, jnp.deg2rad(jnp.asarray(nut)), jnp.asarray(phase))
+    batch = Spacecraft(*(np.ascontiguousarray(base.inertia[:, j]) for j in range(3)))
+    omega0 = nutated_states(batch, float(H0), np.radians(nut), phase)
     return MonteCarloSamples(inertia=base.inertia, omega0=np.asarray(omega0),
                              nutation_deg=nut, phase=phase, thrust_scale=scale, tilt=tilt,
                              spec=spec, H0=float(H0))

@@ -37,7 +37,8 @@ import numpy as np
 
 from ..batch.grid import grid_evaluation
 from ..physics.body import Spacecraft, h_squared
-from ..physics.states import nutated_state
+from ..physics.states import nutated_states
+from ..physics.torque import project_to_cone
 from ..physics.units import rpm_to_rad_s
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES, motion_code
 from ..recovery.evaluate import as_inertia
@@ -117,9 +118,8 @@ def uncertainty_samples(craft: Spacecraft, n: int, *, spread: float = 0.05,
         kept.append(I[ok])
     inertia = np.concatenate(kept)[:n]
     phase = rng.uniform(0.0, 2.0 * math.pi, size=n)
-    batch = Spacecraft(*(jnp.asarray(inertia[:, j]) for j in range(3)))
-    nu = math.radians(nutation_deg)
-    omega0 = jax.vmap(lambda c, p: nutated_state(c, H0, nu, p))(batch, jnp.asarray(phase))
+    batch = Spacecraft(*(np.ascontiguousarray(inertia[:, j]) for j in range(3)))
+    omega0 = nutated_states(batch, H0, np.full(n, math.radians(nutation_deg)), phase)
     return UncertaintySamples(inertia=inertia, omega0=np.asarray(omega0), phase=phase,
                               nominal_inertia=tuple(float(v) for v in nominal),
                               spread=float(spread), nutation_deg=float(nutation_deg), H0=H0,
@@ -446,6 +446,14 @@ def robust_search(
         curves=curves, samples=samples.describe(), converged=True, steps=0)
 
 
+@jax.jit
+def _cone_projection(tilts, half_angle):
+    """:func:`~flatspin_jax.physics.torque.project_to_cone` of tilts (N, 2) onto the disk
+    of radius ``half_angle`` (same unit, here deg): one compiled program per batch size
+    instead of its formula op by op."""
+    return jax.vmap(project_to_cone, in_axes=(0, None))(tilts, half_angle)
+
+
 def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_tilt_deg, *,
                     t_end=200.0, n_grid: int = 7, step_deg: float = 2.0,
                     tol_deg: float = 0.5, p_tol: float | None = None) -> dict:
@@ -470,7 +478,6 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_ti
     ``code`` are per sample and their ``objective`` the mean dE_max(inf) over the fast
     samples (inf where none is fast).
     """
-    from ..physics.torque import project_to_cone
     from .monte_carlo import P_FAST_TOLERANCE, robustness_keys, sample_torques
     from .thruster import Placement, cone_deg, cone_grid, placement_directions, placement_torques
 
@@ -494,8 +501,7 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_ti
         return sample_torques(position, force, placement_directions(place, xs), samples)
 
     def project(xs):
-        return np.asarray(jax.vmap(lambda t: project_to_cone(t, jnp.asarray(cone)))(
-            jnp.asarray(xs)))
+        return np.asarray(_cone_projection(xs, cone))
 
     rec = np.asarray(recommended_tilt_deg, float)
     grid = np.concatenate([rec[None], cone_grid(cone, n_grid)])

@@ -47,7 +47,9 @@ def _as_float(x):
         # Strongly typed: Python and numpy floats then share one compiled function.
         return jnp.asarray(x, dtype=jnp.result_type(float))
     try:
-        x = jnp.asarray(x)
+        # numpy arrays by device_put: jnp.asarray compiles a small program per shape
+        # (jax 0.10), one for every batch size of the engine's grids.
+        x = jax.device_put(x) if isinstance(x, (np.ndarray, np.generic)) else jnp.asarray(x)
     except TypeError as err:
         raise ValueError(f"inertia must be a real number [kg m^2], got {x!r}") from err
     if x.dtype == bool or not jnp.issubdtype(x.dtype, jnp.number):

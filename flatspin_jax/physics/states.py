@@ -18,13 +18,8 @@ from jaxtyping import Array, ArrayLike
 from .body import Spacecraft
 from .units import rpm_to_rad_s
 
-__all__ = [
-    "flat_spin",
-    "nutated_state",
-    "nutation_case",
-    "explicit_state",
-    "NUTATION_CASES",
-]
+__all__ = ["flat_spin", "nutated_state", "nutated_states", "nutation_case", "explicit_state",
+           "NUTATION_CASES"]
 
 #: Nutation phase [deg] of 000 Fig. 7's cases: A, B have w10 = 0 (w20 > 0, < 0);
 #: C, D have w20 = 0 (w10 > 0, < 0).
@@ -90,6 +85,15 @@ def nutated_state(craft: Spacecraft, H0, nu, phase) -> Array:
     w2 = r2 * jnp.cos(phase)
     w3 = jnp.sqrt(jnp.maximum(H0**2 - (c.A * w1) ** 2 - (c.B * w2) ** 2, 0.0)) / c.C
     return jnp.stack([w1, w2, w3])
+
+
+@jax.jit
+def nutated_states(craft: Spacecraft, H0, nu, phase) -> Array:
+    """:func:`nutated_state` of a batch, (N, 3) [rad/s]: ``craft`` with (N,) leaves,
+    ``nu`` [rad] and ``phase`` [rad] (N,) each, one ``H0`` [N m s]. One compiled program
+    per batch size (the samplers of design/robust.py and design/monte_carlo.py call it,
+    instead of running the formula op by op)."""
+    return jax.vmap(nutated_state, in_axes=(0, None, 0, 0))(craft, H0, nu, phase)
 
 
 def nutation_case(craft: Spacecraft, H0, nu_deg: float, case: str) -> Array:
