@@ -270,6 +270,13 @@ def judge(conditions, torques, weights, required, worst, *, among_fast=False):
     return frac, np.where(finite, obj, np.inf), ev
 
 
+def _compass_directions(p: int) -> np.ndarray:
+    """The compass's moves in R^p: the 2p axis directions, and for p = 2 the 4 diagonals."""
+    eye = np.eye(p)
+    return np.concatenate([eye, -eye] + ([np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]],
+                                                    float)] if p == 2 else []))
+
+
 def robust_compass(conditions, torque_of: Callable, project: Callable, starts, weights,
                    required, worst, *, step: float = 2.0, min_step: float = 0.02,
                    fraction_cap=None, among_fast: bool = False) -> list[RobustPoint]:
@@ -298,9 +305,7 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
     k, p = x.shape
     cap = np.ones(k) if fraction_cap is None else np.broadcast_to(
         np.asarray(fraction_cap, float), (k,))
-    eye = np.eye(p)
-    dirs = np.concatenate([eye, -eye] + ([np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]],
-                                                    float)] if p == 2 else []))
+    dirs = _compass_directions(p)
     frac, obj, ev = judge(conditions, torque_of(x), weights, required, worst,
                           among_fast=among_fast)
 
@@ -505,7 +510,15 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_ti
 
     rec = np.asarray(recommended_tilt_deg, float)
     grid = np.concatenate([rec[None], cone_grid(cone, n_grid)])
-    frac, obj, g = judge(cond, torque_of(grid), weights, required, worst, among_fast=True)
+    # The grid in batches of a compass round's tilts (the last padded with copies):
+    # every engine batch of the search then falls in one size bucket, one compilation
+    # (a grid of 31 tilts in one batch compiled a bucket of its own: 3-5 s on 2 cores).
+    per = len(_compass_directions(2))
+    padded = np.concatenate([grid, np.repeat(grid[-1:], -len(grid) % per, axis=0)])
+    parts = [judge(cond, torque_of(padded[i:i + per]), weights, required, worst,
+                   among_fast=True) for i in range(0, len(padded), per)]
+    frac, obj = (np.concatenate([q[j] for q in parts], axis=1)[:, :len(grid)] for j in (0, 1))
+    g = parts[0][2]
     rec_pt = RobustPoint(x=rec, fraction=float(frac[0, 0]), objective=float(obj[0, 0]),
                          dE=g.dE_max_final[:, 0], fast=g.fast[:, 0], code=g.code[:, 0])
     best_frac = float(np.max(frac[0]))
