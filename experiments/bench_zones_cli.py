@@ -14,14 +14,16 @@
       its default chunk_size, then the extended cells), to locate a difference;
   (c) heyoka on the t_end pass via experiments/bench_zones.py's heyoka engine (a process
       per core, scalar mode, its tol 1e-13) and the same events in heyoka's batch mode (its
-      SIMD width, lanes refilled as they finish); the faster is heyoka's time. heyoka
-      does not run the extension.
+      SIMD width, lanes refilled as they finish); the faster is heyoka's time;
+  (c') heyoka's batch mode on the CLI's extension too (the same cells, from t = 0 to the
+      cap), so that heyoka computes the whole four-zone answer the CLI gives.
 
-and prints CLI elapsed / engine and CLI elapsed / heyoka, checking the targets: CLI solve
-time within 1.2x of the engine alone; at most half of heyoka's time (heyoka without the
-extension, so the second ratio is conservative; the engine's t_end pass / heyoka is
-printed too). The CLI's elapsed_s includes its compile_s (run_sweep times from its
-start); the ratio without it is printed as well.
+and prints CLI elapsed / engine and CLI solve time / heyoka, checking the targets: CLI solve
+time within 1.2x of the engine alone; at most half of heyoka's time for the same work (the
+t_end pass and the extension). The CLI's elapsed_s includes its compile_s (run_sweep times
+from its start: tracing, lowering, cache loads); the solve time is elapsed_s - compile_s,
+and the ratios with compile_s are printed as well, as is the older ratio against heyoka's
+t_end pass alone.
 
 The engine runs with JAX's default devices here (XLA_FLAGS as in the caller's environment,
 as the CLI subprocess gets it), although bench_zones (imported for (c)) asks for one CPU
@@ -91,13 +93,14 @@ def _hyb_compile_time(_):
     return _HB["compile"]
 
 
-def hyb_chunk(cells):
-    """(motion, t_sep, n_steps) of each cell, as bench_zones.hy_chunk, on the SIMD lanes:
-    a terminal event stops the whole batch, so each return refills the lanes that
-    finished (their crossing, or t_end) with the next cells."""
+def hyb_chunk(job):
+    """(motion, t_sep, n_steps) of each cell of ``job`` = (cells, t_end [s]), as
+    bench_zones.hy_chunk, on the SIMD lanes: a terminal event stops the whole batch, so
+    each return refills the lanes that finished (their crossing, or t_end) with the next
+    cells."""
+    cells, t_end = job
     ta, mins, hy, L = _HB["ta"], _HB["mins"], _HB["hy"], _HB["simd"]
-    A, B, C, W0, t_end = bench_zones.A, bench_zones.B, bench_zones.C, bench_zones.W0, \
-        bench_zones.T_END
+    A, B, C, W0 = bench_zones.A, bench_zones.B, bench_zones.C, bench_zones.W0
     n = len(cells)
     out = [None] * n
     steps = np.zeros(n, np.int64)
@@ -146,10 +149,13 @@ def hyb_chunk(cells):
     return [(mo, ts, int(ns)) for (mo, ts), ns in zip(out, steps, strict=True)]
 
 
-def run_heyoka_batch(cells, pool):
+def run_heyoka_batch(cells, pool, t_end=bench_zones.T_END):
     chunks = np.array_split(cells, max(1, len(cells) // 512))
+    if len(chunks) < bench_zones.NCORES and len(cells) >= bench_zones.NCORES:
+        chunks = np.array_split(cells, bench_zones.NCORES)  # every process gets a share
     t0 = time.perf_counter()
-    res = [r for part in pool.map(hyb_chunk, chunks, chunksize=1) for r in part]
+    res = [r for part in pool.map(hyb_chunk, [(c, t_end) for c in chunks], chunksize=1)
+           for r in part]
     wall = time.perf_counter() - t0
     mo, ts, ns = (np.array(x) for x in zip(*res, strict=True))
     return dict(motion=mo.astype(int), t_sep=ts.astype(float), n_steps=ns, wall=wall)
@@ -250,7 +256,7 @@ def main(argv=None):
           f"{eng_chunks + eng_pad:.2f} s", flush=True)
 
     # (c) heyoka (bench_zones' engine d), the t_end pass
-    hy_wall = np.nan
+    hy_wall, hy_ext = np.nan, 0.0
     if not args.no_heyoka:
         if t_end != bench_zones.T_END:
             raise SystemExit(f"bench_zones' heyoka engine runs to {bench_zones.T_END} s")
@@ -271,10 +277,13 @@ def main(argv=None):
         simd = hy.recommended_simd_size()
         pool = ctx.Pool(bench_zones.NCORES, initializer=_hyb_init, initargs=(1e-13, simd))
         hyb_compile = pool.map(_hyb_compile_time, range(bench_zones.NCORES))[0]
-        bwalls = []
+        bwalls, xwalls = [], []
         for _ in range(args.repeats):
             hb = run_heyoka_batch(cells, pool)
             bwalls.append(hb["wall"])
+            if ext.size:  # the same extension as the CLI's: those cells from t = 0 to the cap
+                hx = run_heyoka_batch(cells[ext], pool, t_end=zonemap.T_CAP)
+                xwalls.append(hx["wall"])
         pool.terminate()
         agree = np.mean(hb["motion"] == r.motion)
         both = np.isfinite(hb["t_sep"]) & np.isfinite(h["t_sep"])
@@ -286,6 +295,12 @@ def main(argv=None):
               flush=True)
         hy_wall = min(min(walls), min(bwalls))
         print(f"    heyoka at its best: {hy_wall:.2f} s", flush=True)
+        hy_ext = min(xwalls) if xwalls else 0.0
+        if xwalls:
+            print(f"(c') heyoka batch mode on the same extension ({ext.size} cells from t = 0 to "
+                  f"{zonemap.T_CAP:g} s): {hy_ext:.2f} s; classes equal to the engine's "
+                  f"{100 * np.mean(hx['motion'] == e.motion):.3f} %; heyoka for the CLI's "
+                  f"whole answer (four zones): {hy_wall + hy_ext:.2f} s", flush=True)
 
     el = cli["elapsed_s"]
     r_eng = el / eng
@@ -297,6 +312,11 @@ def main(argv=None):
           f"flatspin_jax/batch/sweep.py run_sweep times from its start); without it "
           f"{solve:.2f} s = {solve / eng:.3f} x engine")
     if np.isfinite(hy_wall):
+        hy_all = hy_wall + hy_ext
+        print(f"CLI solve time / heyoka, the same work (the {t_end:g} s pass and the extension) "
+              f"= {solve:.2f} / {hy_all:.2f} = {solve / hy_all:.3f} (target <= 0.5: "
+              f"{'met' if solve / hy_all <= 0.5 else 'NOT met'}); with the CLI's compile_s: "
+              f"{el / hy_all:.3f}")
         r_hy = el / hy_wall
         print(f"CLI elapsed / heyoka = {el:.2f} / {hy_wall:.2f} = {r_hy:.3f} (target <= 0.5: "
               f"{'met' if r_hy <= 0.5 else 'NOT met'}; heyoka runs the {t_end:g} s pass only, the "

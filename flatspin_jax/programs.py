@@ -41,11 +41,12 @@ import hashlib
 import os
 import pickle
 import threading
+import time
 from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["call", "prefetch", "use_folder", "source_hash"]
+__all__ = ["call", "prefetch", "use_folder", "source_hash", "waited_seconds"]
 
 _FOLDER: str | None = None
 _SOURCE_HASH: str | None = None
@@ -56,6 +57,8 @@ _LOADED: dict = {}
 _RAN: set = set()
 _LOCKS: dict = {}
 _LOCKS_LOCK = threading.Lock()
+#: Seconds each thread waited for a program that another thread was compiling.
+_WAITED: dict = {}
 
 
 def use_folder(path: str | None) -> None:
@@ -197,7 +200,13 @@ def call(name: str, fun: Callable, *args):
         # One thread exports (or loads) a program and compiles it by its first run; a
         # thread that needs the same program meanwhile waits for it instead of
         # compiling it a second time (the design job runs two threads).
-        with _lock(path):
+        lock = _lock(path)
+        if not lock.acquire(blocking=False):  # another thread prepares it: wait, counted
+            t0 = time.perf_counter()
+            lock.acquire()
+            key = threading.get_ident()
+            _WAITED[key] = _WAITED.get(key, 0.0) + time.perf_counter() - t0
+        try:
             if path not in _LOADED:
                 _RAN.discard(path)
                 _prepare(path, fun, in_tree, static, specs)
@@ -205,6 +214,8 @@ def call(name: str, fun: Callable, *args):
                 out = _run(path, leaves)
                 _RAN.add(path)
                 return out
+        finally:
+            lock.release()
     if _LOADED[path] is None:
         return _jitted(fun)(*args)
     return _run(path, leaves)
@@ -253,6 +264,12 @@ def _run(path, leaves):
     leaves = [x if getattr(x, "committed", False) else jax.device_put(x, device)
               for x in leaves]
     return jax.tree.unflatten(out_tree, run(*leaves))
+
+
+def waited_seconds() -> float:
+    """Seconds the calling thread has waited in :func:`call` for a program that another
+    thread (e.g. a :func:`prefetch`) was exporting or compiling."""
+    return _WAITED.get(threading.get_ident(), 0.0)
 
 
 def _lock(path: str) -> threading.Lock:

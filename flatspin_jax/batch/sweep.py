@@ -114,6 +114,7 @@ import json
 import operator
 import os
 import sys
+import threading
 import time
 
 import equinox as eqx
@@ -122,6 +123,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike
 
+from .. import programs
 from ..physics.body import Spacecraft
 from ..physics.units import positive_quantity
 from ..recovery.classify import MOTION_NAMES
@@ -179,23 +181,28 @@ class SweepResult(eqx.Module):
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
                    "/jax/core/compile/jaxpr_to_mlir_module_duration",
                    "/jax/core/compile/backend_compile_duration")
-_compile_total = [0.0]
+_compile_by_thread: dict[int, float] = {}
 _listening = [False]
 
 
 def _on_event(event, duration, **_):
-    if event in _COMPILE_EVENTS:
-        _compile_total[0] += duration
+    if event in _COMPILE_EVENTS:  # JAX reports it in the thread that compiled
+        key = threading.get_ident()
+        _compile_by_thread[key] = _compile_by_thread.get(key, 0.0) + duration
 
 
 def compile_seconds() -> float:
-    """Seconds JAX has spent tracing, lowering and compiling (or loading compiled programs
-    from the persistent cache) since the first call, over all jits: the ``compile_s`` of
-    the sweeps and maps (differences of two calls)."""
+    """Seconds the calling thread has spent tracing, lowering and compiling (or loading
+    compiled programs from the persistent cache) since the first call, over all jits,
+    plus the seconds it waited for a program another thread was compiling for it
+    (:func:`flatspin_jax.programs.waited_seconds`): the ``compile_s`` of the sweeps and
+    maps (differences of two calls). Per thread, because a program prefetched in the
+    background (:func:`flatspin_jax.programs.prefetch`) compiles while this thread
+    computes: counted where it delays this thread, not where it overlaps its work."""
     if not _listening[0]:
         jax.monitoring.register_event_duration_secs_listener(_on_event)
         _listening[0] = True
-    return _compile_total[0]
+    return _compile_by_thread.get(threading.get_ident(), 0.0) + programs.waited_seconds()
 
 
 # -- validation and settings ---------------------------------------------------------------
