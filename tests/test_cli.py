@@ -134,7 +134,13 @@ def test_bad_input_optimize_sensitivity(capsys, argv, needle):
     assert len(err.strip().splitlines()) == 1 and needle in err
 
 
-@pytest.mark.slow
+def test_optimize_without_a_fast_direction_exits_2(capsys):
+    # 5 N m is below the least fast |T| of the paper craft (12.4 N m, min_torque.py).
+    rc, out, err = run(capsys, "optimize", "--magnitude", "5", "--quiet")
+    assert rc == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "no fast-recovery direction" in err
+
+
 def test_optimize_residual_json(capsys):
     rc, out, _ = run(capsys, "optimize", "--magnitude", "16", "--json", "--quiet")
     p = json.loads(out)
