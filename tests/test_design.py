@@ -107,3 +107,19 @@ def test_a_second_search_compiles_nothing(paper_craft, result):
     assert again.steps == 2
     assert step_traces(polar_loss) == traces
     assert compiles == []
+
+
+def test_fast_intervals_on_the_engine_match_the_evaluator(paper_craft):
+    # The intervals come from the Taylor engine's grid; the diffrax evaluator's classes on
+    # the same 2-deg grid (its points lie far from the fast/slow border near 62.7 deg)
+    # give the same intervals.
+    from flatspin_jax.design import fast_intervals
+    from flatspin_jax.design.residual import polar_torques
+    from flatspin_jax.recovery.evaluate import evaluate
+
+    w0 = fs.flat_spin(spin_rpm=5.0)
+    grid = np.linspace(0.0, 90.0, 46)
+    ev = evaluate(paper_craft, w0, polar_torques(16.0, -grid))
+    engine = fast_intervals(paper_craft, w0, 16.0, n=46)
+    assert engine == fast_intervals(paper_craft, w0, 16.0, n=46, evaluation=ev)
+    assert len(engine) == 1 and 60.0 <= engine[0][1] < 65.0

@@ -52,7 +52,7 @@ from ..batch.grid import grid_evaluation
 from ..physics.body import Spacecraft
 from ..physics.torque import polar_torque
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES
-from ..recovery.evaluate import as_inertia, evaluate
+from ..recovery.evaluate import as_inertia
 from ..recovery.events import recovery_metrics
 from .adam import (
     FORWARD,
@@ -160,12 +160,18 @@ def runs(mask) -> list[tuple[int, int]]:
 def fast_intervals(craft, omega0, magnitude, *, lo_deg=0.0, hi_deg=90.0, n=91, t_end=200.0,
                    evaluation=None):
     """Intervals of -alpha [deg] in [lo, hi] whose grid points all recover fast
-    (classify.py), at |T| = ``magnitude`` [N m]. Interval ends are grid points (resolution
-    (hi - lo)/(n - 1)). ``evaluation``: a precomputed :func:`evaluate` of the grid."""
+    (classify.py), at |T| = ``magnitude`` [N m]: the grid classified by the Taylor engine
+    at ``t_end`` (:func:`polar_metrics`, as every search over alpha), interval ends at
+    grid points (resolution (hi - lo)/(n - 1); :func:`polar_optima` bisects them
+    further). ``evaluation``: a precomputed evaluation of the grid (anything with a
+    boolean ``fast``, e.g. :func:`~flatspin_jax.recovery.evaluate.evaluate`'s)."""
     grid = np.linspace(lo_deg, hi_deg, n)
-    ev = evaluation if evaluation is not None else evaluate(
-        craft, omega0, polar_torques(magnitude, -grid), t_end=t_end)
-    return [(float(grid[a]), float(grid[b])) for a, b in runs(ev.fast)]
+    if evaluation is not None:
+        fast = np.asarray(evaluation.fast)
+    else:
+        fast = polar_metrics(as_inertia(craft), np.asarray(omega0, float), magnitude, -grid,
+                             t_end=t_end)[2] == FAST_RECOVERY
+    return [(float(grid[a]), float(grid[b])) for a, b in runs(fast)]
 
 
 def polar_metrics(inertia, omega0, magnitude, alpha_deg, *, t_end=200.0):
