@@ -49,7 +49,7 @@ from ..recovery.attitude import simulate_attitude
 from ..recovery.evaluate import EVALUATION_OPTIONS, as_inertia, map_padded
 from ..recovery.events import find_event
 from ..recovery.simulate import DEFAULT_OPTIONS, dynamic_scalar, simulate
-from .adam import FORWARD, AdamOptions, forward_grad, projected_adam
+from .adam import FORWARD, AdamOptions, forward_grad, prefetch_step, projected_adam
 from .thruster import (
     answer_fields,
     check_count,
@@ -287,6 +287,20 @@ def burn_search(
     check_search(n_grid, n_starts, max_steps, tol_deg, learning_rate)
     nu_max = math.radians(nu_max_deg)
     place, c, pts, xs = search_grid(thruster, face, n_grid)
+    f = jnp.result_type(float)
+
+    def loss_data(t_ref):
+        return {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": w0,
+                "nu_max": jnp.asarray(nu_max, f), "t_end": jnp.asarray(t_end, f),
+                "placement": place, "t_ref": jnp.asarray(t_ref, f)}
+
+    options = AdamOptions(learning_rate=learning_rate, max_steps=max_steps, tol=tol_deg,
+                          jump=_JUMP)
+    if len(xs) >= n_starts:
+        # n_starts lanes: the Adam step compiles in the background while the grid below
+        # runs, where a command keeps its programs (adam.prefetch_step).
+        prefetch_step(burn_loss, xs[:n_starts], project_placement, None, loss_data(t_end),
+                      options=options)
     grid, T_grid = _evaluate(craft, w0, place, xs, nu_max, t_end)
     t_grid = np.where(np.isfinite(grid.t_off), grid.t_off, np.inf)
     if not np.any(np.isfinite(t_grid)):
@@ -296,14 +310,8 @@ def burn_search(
     ig = int(np.argmin(t_grid))
     starts = pick_starts(pts, t_grid, n_starts, 2 * c / (n_grid - 1))
     x0 = xs[starts]
-    f = jnp.result_type(float)
-    data = {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": w0,
-            "nu_max": jnp.asarray(nu_max, f), "t_end": jnp.asarray(t_end, f),
-            "placement": place, "t_ref": jnp.asarray(t_grid[ig], f)}
-    run = projected_adam(burn_loss, x0, project_placement, None, data,
-                         options=AdamOptions(learning_rate=learning_rate, max_steps=max_steps,
-                                             tol=tol_deg, jump=_JUMP),
-                         progress=progress, label="x", unit="(deg)")
+    run = projected_adam(burn_loss, x0, project_placement, None, loss_data(t_grid[ig]),
+                         options=options, progress=progress, label="x", unit="(deg)")
     fin, T_fin = _evaluate(craft, w0, place, run.x, nu_max, t_end)
     t_fin = np.where(np.isfinite(fin.t_off), fin.t_off, np.inf)
     j = int(np.argmin(t_fin))

@@ -66,7 +66,7 @@ from ..physics.torque import Face, Thruster, project_to_cone
 from ..recovery.classify import MOTION_NAMES
 from ..recovery.evaluate import Evaluation, as_inertia, evaluate
 from ..recovery.margins import recovery_margins
-from .adam import FORWARD, AdamOptions, forward_grad, projected_adam
+from .adam import FORWARD, AdamOptions, forward_grad, prefetch_step, projected_adam
 
 __all__ = ["ThrusterResult", "thruster_search", "cone_landscape"]
 
@@ -424,6 +424,24 @@ def thruster_search(
     w0 = check_inputs(craft, omega0, thruster, face, t_end)
     check_search(n_grid, n_starts, max_steps, tol_deg, learning_rate)
     place, c, pts, xs = search_grid(thruster, face, n_grid)
+    f = jnp.result_type(float)
+    # The scale of w1': the nominal direction's |T| at the grid's position, over A.
+    m_ref = float(jnp.linalg.norm(thruster.torque(position=place.position(jnp.asarray(xs[0])))
+                                  )) / float(craft.A)
+
+    def loss_data(dE_ref):
+        return {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": w0,
+                "t_end": jnp.asarray(t_end, f), "placement": place,
+                "dE_ref": jnp.asarray(dE_ref, f), "m_ref": jnp.asarray(m_ref, f),
+                "delta": jnp.asarray(_PENALTY_BUFFER * m_ref, f)}
+
+    options = AdamOptions(learning_rate=learning_rate, decay=decay, max_steps=max_steps,
+                          tol=tol_deg)
+    if len(xs) >= n_starts:
+        # n_starts lanes (the grid below has more points): the Adam step compiles in the
+        # background meanwhile, where a command keeps its programs (adam.prefetch_step).
+        prefetch_step(thruster_loss, xs[:n_starts], project_placement, None, loss_data(1.0),
+                      options=options)
     grid = grid_placements(craft, w0, place, xs, t_end)
     fast = grid.fast & np.isfinite(grid.dE_max_final)
     if not np.any(fast):
@@ -441,18 +459,8 @@ def thruster_search(
         k = int(np.argmin(v0))
         xs, dE_grid, ig = np.concatenate([xs, x0[k:k + 1]]), np.append(dE_grid, v0[k]), len(xs)
 
-    f = jnp.result_type(float)
-    # The scale of w1': the nominal direction's |T| at the grid's position, over A.
-    m_ref = float(jnp.linalg.norm(thruster.torque(position=place.position(jnp.asarray(xs[0])))
-                                  )) / float(craft.A)
-    data = {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": w0,
-            "t_end": jnp.asarray(t_end, f), "placement": place,
-            "dE_ref": jnp.asarray(dE_grid[ig], f), "m_ref": jnp.asarray(m_ref, f),
-            "delta": jnp.asarray(_PENALTY_BUFFER * m_ref, f)}
-    run = projected_adam(thruster_loss, x0, project_placement, None, data,
-                         options=AdamOptions(learning_rate=learning_rate, decay=decay,
-                                             max_steps=max_steps, tol=tol_deg),
-                         progress=progress, label="x", unit="(deg)")
+    run = projected_adam(thruster_loss, x0, project_placement, None, loss_data(dE_grid[ig]),
+                         options=options, progress=progress, label="x", unit="(deg)")
     fin = evaluate_placements(craft, w0, place, run.x, t_end, margins=True)
     fin_fast = fin.fast & np.isfinite(fin.dE_max_final)
     dE_fin = np.where(fin_fast, fin.dE_max_final, np.inf)
