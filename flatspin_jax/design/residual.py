@@ -328,7 +328,7 @@ def polar_optima(craft, omega0, magnitudes, *, objectives=(0, 1), n_alpha: int =
     grid = np.linspace(*alpha_range_deg, n_alpha)
     m = len(mags)
 
-    f = jnp.result_type(float)
+    f = np.dtype(jnp.result_type(float))  # numpy arrays of jax's float: no conversion program
     options = AdamOptions(learning_rate=learning_rate, decay=decay, max_steps=max_steps,
                           tol=tol_deg)
     data = polar_data(inertia, w0n, t_end)
@@ -342,10 +342,10 @@ def polar_optima(craft, omega0, magnitudes, *, objectives=(0, 1), n_alpha: int =
         # a 2-core machine, flatspin optimize --magnitude 16 from an empty cache: 18 ->
         # 15 s together with the engine's own prefetch, batch/taylor.py).
         k = int(pad_lanes)
-        mid = jnp.full((k, 1), 0.5 * (grid[0] + grid[-1]), f)
+        mid = np.full((k, 1), 0.5 * (grid[0] + grid[-1]), f)
         prefetch_step(polar_loss, mid, clip_to_box,
-                      {"magnitude": jnp.full((k,), mags[0], f), "lo": jnp.full((k, 1), grid[0], f),
-                       "hi": jnp.full((k, 1), grid[-1], f), "objective": jnp.zeros((k,), f)},
+                      {"magnitude": np.full(k, mags[0], f), "lo": np.full((k, 1), grid[0], f),
+                       "hi": np.full((k, 1), grid[-1], f), "objective": np.zeros(k, f)},
                       data, options=options)
 
     # 1. classification grid, all magnitudes at once; fast intervals with refined ends.
@@ -387,18 +387,19 @@ def polar_optima(craft, omega0, magnitudes, *, objectives=(0, 1), n_alpha: int =
             best[o, k] = (vr[lane], xr[lane], dr[lane], tr[lane], cr[lane])
     pad = max(0, (pad_lanes or 0) - n)
 
-    def lanes_of(v):
-        v = np.asarray(v, float)
-        return jnp.asarray(np.concatenate([v, np.full(pad, v[0])]), f)
+    def lanes_of(v, column=False):  # numpy (n + pad,) or (n + pad, 1); jax converts
+        v = np.asarray(v, f)
+        v = np.concatenate([v, np.full(pad, v[0], f)])
+        return v[:, None] if column else v
 
-    lanes = {"magnitude": lanes_of(lane_mag), "lo": lanes_of(lane_lo)[:, None],
-             "hi": lanes_of(lane_hi)[:, None], "objective": lanes_of(lane_obj)}
+    lanes = {"magnitude": lanes_of(lane_mag), "lo": lanes_of(lane_lo, True),
+             "hi": lanes_of(lane_hi, True), "objective": lanes_of(lane_obj)}
     if progress:
         print(f"  {n} lanes ({lane_obj.count(0)} dE_max(inf), {lane_obj.count(1)} t_sep) over "
               f"{len(set(lane_k))} magnitudes", flush=True)
     # 3. one batched projected-Adam run over all lanes of every objective (Adam scales
     # each lane's step by its own gradient statistics, so the objectives' units do not mix).
-    run = projected_adam(polar_loss, lanes_of(xr)[:, None], clip_to_box, lanes, data,
+    run = projected_adam(polar_loss, lanes_of(xr, True), clip_to_box, lanes, data,
                          options=options, progress=progress, label="alpha", unit="deg")
     xf = run.x[:n, 0]
     f_dE, f_t, f_code = metrics(lane_mag, xf)
