@@ -411,6 +411,7 @@ def polar_optima(craft, omega0, magnitudes, *, objectives=(0, 1), n_alpha: int =
     return PolarOptima(grid, g_dE, g_t, g_code, boxes, best, lane_obj, lane_k, xr, xf, f_dE,
                        f_code, run.converged, run.steps)
 
+
 def residual_search(
     craft: Spacecraft,
     omega0,
