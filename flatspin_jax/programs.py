@@ -29,7 +29,9 @@ function that ``jax.export`` refuses (host callbacks). Outputs whose tree struct
 not survive pickling (equinox modules: return their fields instead) are exported and used
 in the process but not kept. A file that cannot be read is exported again; files are
 written atomically. Threads may share the folder: the first thread that needs a program
-exports and compiles it, the others wait for it (the design job runs two threads).
+exports and compiles it, the others wait for it (the design job runs two threads), and
+:func:`prefetch` starts a program that a caller will need later in a background thread (the
+searches' Adam steps before their grids, the engine's event refinement before its lanes).
 
 Layer: below every other (it imports nothing from the package), so that any layer may
 route a program through it (tests/test_layout.py).
