@@ -218,3 +218,38 @@ def test_robust_thruster_over_monte_carlo_samples(paper_craft):
     # The inertia/phase samples of robust_search are not enough: a clear error.
     with pytest.raises(ValueError, match="Monte-Carlo samples"):
         robust_thruster(paper_craft, W0, th, uncertainty_samples(paper_craft, 2), (-5.8, 0.0))
+
+
+def test_compass_judges_every_point_once(monkeypatch):
+    # robust_compass on a smooth bowl, its engine judgement replaced by the bowl itself:
+    # it reaches the bowl's minimum to its last step, and judges no point twice (after an
+    # axis move five of the eight neighbours were judged in the round before), the
+    # padding of small batches aside.
+    from flatspin_jax.design import robust
+    from flatspin_jax.design.robust import robust_compass
+
+    judged = []
+
+    class Ev:
+        def __init__(self, n):
+            self.dE_max_final = np.zeros((1, n))
+            self.fast = np.ones((1, n), bool)
+            self.code = np.full((1, n), FAST_RECOVERY)
+
+    def fake_judge(conditions, torques, weights, required, worst, *, among_fast=False):
+        T = np.asarray(torques)
+        judged.append(T[:, :2].copy())
+        obj = (T[:, 0] - 1.3) ** 2 + 2.0 * (T[:, 1] + 0.7) ** 2
+        return np.ones((len(weights), len(T))), np.tile(obj, (len(weights), 1)), Ev(len(T))
+
+    monkeypatch.setattr(robust, "judge", fake_judge)
+    (pt,) = robust_compass(None, lambda xs: np.c_[xs, np.zeros(len(xs))], lambda xs: xs,
+                           [[0.0, 0.0]], np.ones((1, 1)), np.ones((1, 1), bool),
+                           np.array([False]), step=2.0, min_step=0.05)
+    assert abs(pt.x[0] - 1.3) <= 0.05 and abs(pt.x[1] + 0.7) <= 0.05
+    assert pt.objective == pytest.approx((pt.x[0] - 1.3) ** 2 + 2 * (pt.x[1] + 0.7) ** 2)
+    keys = [tuple(np.round(p, 9)) for batch in judged for p in np.unique(batch, axis=0)]
+    assert len(keys) == len(set(keys))
+    # batches of 3 (small rounds, padded) or of whole rounds of 8 moves
+    assert all(len(b) in (1, 3) or len(b) % 8 == 0 for b in judged)
+    assert any(len(b) == 3 for b in judged)

@@ -270,6 +270,19 @@ def judge(conditions, torques, weights, required, worst, *, among_fast=False):
     return frac, np.where(finite, obj, np.inf), ev
 
 
+#: A compass round with at most this many new points is judged as a batch of this many
+#: (the rest padded): x 256 Monte-Carlo samples that stays in the engine's smallest size
+#: bucket (batch/taylor.py), which the job's other grids have compiled already; a larger
+#: round is padded to a multiple of the compass's moves (one more bucket, shared by every
+#: full round).
+_COMPASS_SMALL_BATCH = 3
+
+
+def _point_key(x) -> tuple:
+    """A judged point's coordinates as a dict key."""
+    return tuple(np.asarray(x, float).round(12).tolist())
+
+
 def _compass_directions(p: int) -> np.ndarray:
     """The compass's moves in R^p: the 2p axis directions, and for p = 2 the 4 diagonals."""
     eye = np.eye(p)
@@ -290,7 +303,8 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
     Candidates are compared by :func:`~.monte_carlo.robustness_keys`: a fraction of at
     least ``fraction_cap`` (K,) (default 1) counts as that cap, so every candidate that
     reaches it is ranked by its objective alone.
-    All candidates of all searches are judged in one engine batch per round (:func:`judge`).
+    The candidates of all searches that no round has judged before are judged in one engine
+    batch per round (:func:`judge`); a point judged before keeps its judgement.
     ``torque_of(xs (N, p))`` gives the torques [N m], (N, 3) or (c, N, 3) per condition
     (as :func:`judge` takes them), and ``project(xs) -> xs`` (the feasible set: a box, a
     cone) acts on numpy rows.
@@ -316,23 +330,43 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
 
     pts = [point(j, x[j], frac[j, j], obj[j, j], ev, j) for j in range(k)]
     best = [robustness_keys(frac[j, j], obj[j, j], cap[j]) for j in range(k)]
+    # Every point a search has judged, by its coordinates: after a move along an axis, five
+    # of the eight compass neighbours were judged in the round before (three after a
+    # diagonal move), and the engine's answer for a case does not depend on the other
+    # cases of its batch, so a judged point is not solved again.
+    seen = [{_point_key(x[j]): pts[j]} for j in range(k)]
     h = np.full(k, float(step))
     while np.any(h >= min_step):
         active = np.flatnonzero(h >= min_step)
-        cand = np.concatenate([project(x[j] + h[j] * dirs) for j in active])
-        frac, obj, ev = judge(conditions, torque_of(cand), weights[active], required[active],
-                              worst[active], among_fast=among_fast)
+        cand = {j: project(x[j] + h[j] * dirs) for j in active}
+        todo, owner, queued = [], [], set()
         for r, j in enumerate(active):
-            sl = slice(r * len(dirs), (r + 1) * len(dirs))
-            key_f, key_o = robustness_keys(frac[r, sl], obj[r, sl], cap[j])
+            for c in cand[j]:
+                if _point_key(c) not in seen[j] and (r, _point_key(c)) not in queued:
+                    queued.add((r, _point_key(c)))
+                    todo.append(c)
+                    owner.append(r)
+        if todo:
+            n, d = len(todo), len(dirs)
+            size = _COMPASS_SMALL_BATCH if n <= _COMPASS_SMALL_BATCH else -(-n // d) * d
+            pts_x = np.concatenate([np.asarray(todo),
+                                    np.repeat(np.asarray(todo[-1:]), size - n, axis=0)])
+            frac, obj, ev = judge(conditions, torque_of(pts_x), weights[active],
+                                  required[active], worst[active], among_fast=among_fast)
+            for col, (c, r) in enumerate(zip(todo, owner, strict=True)):
+                j = active[r]
+                seen[j][_point_key(c)] = point(j, c, frac[r, col], obj[r, col], ev, col)
+        for j in active:
+            judged = [seen[j][_point_key(c)] for c in cand[j]]
+            key_f, key_o = robustness_keys(np.array([q.fraction for q in judged]),
+                                           np.array([q.objective for q in judged]), cap[j])
             # better: a larger (capped) fraction, or the same and a smaller objective
             good = (key_f < best[j][0] - 1e-9) | ((key_f <= best[j][0] + 1e-9)
                                                  & (key_o < best[j][1]))
             if good.any():
                 i = int(next(i for i in np.lexsort((key_o, key_f)) if good[i]))
-                x[j], best[j] = cand[sl][i], (key_f[i], key_o[i])
-                c = sl.start + i
-                pts[j] = point(j, x[j], frac[r, c], obj[r, c], ev, c)
+                x[j], best[j] = cand[j][i], (key_f[i], key_o[i])
+                pts[j] = judged[i]
             else:
                 h[j] /= 2.0
     return pts
