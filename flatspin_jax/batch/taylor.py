@@ -868,6 +868,7 @@ def classify_batch(
     times = _locate_host(np.concatenate(Zs), np.concatenate(Ws), np.concatenate(Ls),
                          np.concatenate(Hs), m[rec], np.concatenate(is_sep),
                          k if kc is None else kc[rec], order, double, devices[0])
+    _join(ctx["pending"])
     pos = 0
     for idx, dest in zip(idx_all, (t_sep, t2, t1), strict=True):
         dest[idx] = times[pos:pos + idx.size]
@@ -1053,6 +1054,7 @@ def residual_batch(
     located = _locate_host(*(np.concatenate(cols[f]) for f in "ZWLH"), m[rec],
                            np.concatenate(kinds), k if kc is None else kc[rec], order,
                            double, devices[0])
+    _join(ctx["pending"])
     pos = 0
     for (tag, _, _), idx in zip(jobs, idx_all, strict=True):
         times[tag] = np.full(n, nan)
@@ -1232,9 +1234,11 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
         # where a command keeps its programs (flatspin_jax/programs.py): one dummy record.
         w = w0_np if w0_np.ndim == 1 else w0_np[0]
         cdt = np.result_type(npdt, np.complex64)
-        _locate_host(np.asarray([w[0] + 1j * w[1]], cdt), np.asarray([w[2] + 0j], cdt),
-                     np.zeros(1, npdt), np.full(1, 1e-3, npdt), m[:1], np.zeros(1, bool),
-                     k if kc is None else kc[:1], order, double, devices[0], prefetch=True)
+        pending = _locate_host(np.asarray([w[0] + 1j * w[1]], cdt),
+                               np.asarray([w[2] + 0j], cdt), np.zeros(1, npdt),
+                               np.full(1, 1e-3, npdt), m[:1], np.zeros(1, bool),
+                               k if kc is None else kc[:1], order, double, devices[0],
+                               prefetch=True)
         out, _ = programs.call("taylor_lanes", _lanes_program, *cols, w0_arg, k_arg, te, tp,
                                live, kw)
     else:
@@ -1248,7 +1252,8 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
         return y
 
     out = {key: unqueue(v) for key, v in out.items()}
-    ctx = dict(m=m, k=k, kc=kc, order=order, double=double, devices=devices, n=n, npdt=npdt)
+    ctx = dict(m=m, k=k, kc=kc, order=order, double=double, devices=devices, n=n, npdt=npdt,
+               pending=pending if nd == 1 else None)
     return out, ctx
 
 
@@ -1375,7 +1380,7 @@ def _locate_program(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, kw):
 def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device, prefetch=False):
     """Refine the records in blocks of :data:`LOCATE_BLOCK` (the last padded with copies
     of the last record). ``prefetch``: compile the block's program in the background
-    instead (:func:`flatspin_jax.programs.prefetch`), return None.
+    instead (:func:`flatspin_jax.programs.prefetch`), return its thread (or None).
 
     ``kind``: the condition of each record (:func:`_locate`; a bool array: the crossing
     or a w1 minimum). ``k``: the shared coefficients (three scalars) or per-record ones,
@@ -1404,10 +1409,16 @@ def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device, prefetch=False
                     for i in range(3)) if per_k else k)
         kw = dict(order=order, iters=12 if double else 8)
         if prefetch:
-            programs.prefetch("taylor_locate", _locate_program, *args, kb, kw)
-            return None
+            return programs.prefetch("taylor_locate", _locate_program, *args, kb, kw)
         out.append(programs.call("taylor_locate", _locate_program, *args, kb, kw))
     return np.concatenate([np.asarray(r) for r in out])[:n]
+
+
+def _join(thread) -> None:
+    """Wait for a prefetch thread (None: nothing started), so that no compilation of a
+    batch outlives its call (a batch without an event record never reaches the program)."""
+    if thread is not None:
+        thread.join()
 
 
 _SHARDED_CACHE: dict = {}
