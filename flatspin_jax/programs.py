@@ -48,7 +48,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["call", "prefetch", "use_folder", "source_hash", "waited_seconds"]
+__all__ = ["call", "prefetch", "keeping", "use_folder", "source_hash", "waited_seconds"]
 
 _FOLDER: str | None = None
 _SOURCE_HASH: str | None = None
@@ -67,6 +67,12 @@ def use_folder(path: str | None) -> None:
     """Keep the programs routed through :func:`call` in ``path`` (None: do not)."""
     global _FOLDER
     _FOLDER = None if path is None else os.fspath(path)
+
+
+def keeping() -> bool:
+    """Whether a folder is set (:func:`use_folder`): only then does :func:`prefetch` start
+    anything, so a caller may skip building a prefetch's inputs otherwise."""
+    return _FOLDER is not None
 
 
 def source_hash() -> str:

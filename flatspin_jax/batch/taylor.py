@@ -1229,7 +1229,8 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
                       sE=put(np.ascontiguousarray((Bi * Ci / (2 * Ai)).astype(npdt))))
         tp.update({key: jnp.asarray(v, dtype) for key, v in tail.items()})
     live = put(n_live)
-    if nd == 1:
+    pending = None
+    if nd == 1 and programs.keeping():
         # The event refinement that follows the lanes compiles meanwhile in the background
         # where a command keeps its programs (flatspin_jax/programs.py): one dummy record.
         w = w0_np if w0_np.ndim == 1 else w0_np[0]
@@ -1239,6 +1240,7 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
                                np.full(1, 1e-3, npdt), m[:1], np.zeros(1, bool),
                                k if kc is None else kc[:1], order, double, devices[0],
                                prefetch=True)
+    if nd == 1:
         out, _ = programs.call("taylor_lanes", _lanes_program, *cols, w0_arg, k_arg, te, tp,
                                live, kw)
     else:
@@ -1253,7 +1255,7 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
 
     out = {key: unqueue(v) for key, v in out.items()}
     ctx = dict(m=m, k=k, kc=kc, order=order, double=double, devices=devices, n=n, npdt=npdt,
-               pending=pending if nd == 1 else None)
+               pending=pending)
     return out, ctx
 
 

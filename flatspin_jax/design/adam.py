@@ -175,6 +175,8 @@ def prefetch_step(loss: Callable, x0, project: Callable, lanes=None, data=None, 
     nothing happens). ``x0``, ``lanes``, ``data``: any valid inputs of the later run's
     shapes and dtypes (their values are not used again), ``options`` plain or guarded as
     the later run's. Returns the thread or None."""
+    if not programs.keeping():
+        return None  # nothing would start: spare building the step's inputs
     opts = AdamOptions() if options is None else options
     hyper, x, state, lanes, scale, best_x, best_v = _first_step_inputs(project, x0, lanes, data,
                                                                        opts)
