@@ -189,19 +189,29 @@ def taylor_order(tol: float) -> int:
 # -- the Taylor step ---------------------------------------------------------------------
 
 
+def _pairwise_sum(terms):
+    """Sum of a list of arrays as a balanced tree (depth log2 n instead of n)."""
+    while len(terms) > 1:
+        terms = [terms[i] + terms[i + 1] for i in range(0, len(terms) - 1, 2)] + (
+            [terms[-1]] if len(terms) % 2 else [])
+    return terms[0]
+
+
 def _coefficients(w1, w2, w3, m, k, order):
-    """Taylor coefficients [a_0..a_p], [b_0..b_p], [c_0..c_p] of w1, w2, w3."""
+    """Taylor coefficients [a_0..a_p], [b_0..b_p], [c_0..c_p] of w1, w2, w3.
+
+    The Cauchy sums are added as balanced trees: a running sum is a chain of n dependent
+    additions, and coefficient n + 1 waits for all of them, so the step was bound by
+    floating-point latency, not throughput (measured, 2 cores, the 256^2 zone map at
+    200 s: 0.79 -> 0.69 s; same steps and classes, t_sep within 2e-13 relative).
+    """
     m1, m2, m3 = m
     k1, k2, k3 = k
     a, b, c = [w1], [w2], [w3]
     for n in range(order):
-        bc = b[0] * c[n]
-        ac = a[0] * c[n]
-        ab = a[0] * b[n]
-        for j in range(1, n + 1):
-            bc = bc + b[j] * c[n - j]
-            ac = ac + a[j] * c[n - j]
-            ab = ab + a[j] * b[n - j]
+        bc = _pairwise_sum([b[j] * c[n - j] for j in range(n + 1)])
+        ac = _pairwise_sum([a[j] * c[n - j] for j in range(n + 1)])
+        ab = _pairwise_sum([a[j] * b[n - j] for j in range(n + 1)])
         inv = 1.0 / (n + 1)
         if n == 0:
             a.append((m1 - k1 * bc) * inv)
@@ -692,7 +702,13 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, n_live=None, *, order, tol,
 
     def body(carry):
         st, out, next_cell, it = carry
-        st = lax.fori_loop(0, refill_every, lambda _, s: step(s), st)
+        # Two steps per loop iteration: each iteration of XLA's loop costs a fixed
+        # overhead (the loop test, and the copy of every state array back into the
+        # loop's buffers, one small kernel each), about a fifth of a step of 2048 lanes.
+        # Measured, 2 cores: the 256^2 zone map 0.69 -> 0.61 s, the design job's 10^4
+        # Monte-Carlo samples (tail) 3.4 -> 2.8 s; unrolling 4 or 8 steps was no faster
+        # and compiles longer.
+        st = lax.fori_loop(0, refill_every, lambda _, s: step(s), st, unroll=2)
         st, out, next_cell = harvest_refill(st, out, next_cell)
         return st, out, next_cell, it + refill_every
 
