@@ -9,7 +9,8 @@
       second call), plus what the CLI does on top for the same answer: the
       fourth-quadrant cells without a crossing by t_end (flatspin_jax.batch.zonemap:
       zone ``unresolved`` after the t_end pass) run again from t = 0 to the cap t_cap
-      (12800 s, zonemap.T_CAP) by classify_batch (warm);
+      (12800 s, zonemap.T_CAP) by classify_batch on the CLI's lanes for them
+      (zonemap.EXTENSION_LANES; warm);
   (b') the same on the engine split as the CLI splits it (run_sweep's strided chunks of
       its default chunk_size, then the extended cells), to locate a difference;
   (c) heyoka on the t_end pass via experiments/bench_zones.py's heyoka engine (a process
@@ -227,7 +228,8 @@ def main(argv=None):
     zone = zonemap.split_zones(r.motion, cells, w0)
     ext = np.nonzero(zone == zonemap.UNRESOLVED)[0]
     if ext.size:
-        e, eng_ext = timed(lambda: classify_batch(craft, w0, cells[ext], t_end=zonemap.T_CAP))
+        e, eng_ext = timed(lambda: classify_batch(craft, w0, cells[ext], t_end=zonemap.T_CAP,
+                                                lanes=zonemap.EXTENSION_LANES))
         motion = r.motion.copy()
         motion[ext] = e.motion
     else:
@@ -250,7 +252,8 @@ def main(argv=None):
                                    for i in range(n_chunks)])
     eng_pad = 0.0
     if ext.size:
-        _, eng_pad = timed(lambda: classify_batch(craft, w0, cells[ext], t_end=zonemap.T_CAP))
+        _, eng_pad = timed(lambda: classify_batch(craft, w0, cells[ext], t_end=zonemap.T_CAP,
+                                                lanes=zonemap.EXTENSION_LANES))
     print(f"(b') the CLI's split on the engine: {n_chunks} strided chunk(s) of <= {chunk} "
           f"cells {eng_chunks:.2f} s, extension {ext.size} cells {eng_pad:.2f} s = "
           f"{eng_chunks + eng_pad:.2f} s", flush=True)

@@ -245,6 +245,9 @@ def test_progress_on_stderr_only_when_asked(base, capsys):
     (dict(tol=2.0), "tol"),
     (dict(dtype=jnp.int32), "dtype"),
     (dict(settings={"N": 3}), "reserved"),
+    (dict(lanes=0), "lanes"),
+    (dict(lanes=True), "lanes"),
+    (dict(lanes=64.0), "lanes"),
 ])
 def test_validation(kw, match):
     args = dict(torques=GRID[:4], omega0=W0)

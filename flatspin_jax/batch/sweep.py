@@ -498,6 +498,7 @@ def run_sweep(
     tol: float | None = None,
     settings: dict | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
+    lanes: int | None = None,
 ) -> SweepResult:
     """Classify the recoveries of ``craft`` from ``omega0`` [rad/s] (one (3,) state, or
     (N, 3) per cell) under each constant body-fixed torque ``torques[i]`` [N m] (shape
@@ -516,7 +517,9 @@ def run_sweep(
     1e-13 in float64, 1e-6 in float32). ``settings``: an optional JSON-serializable dict
     (e.g. the CLI's grid) recorded in ``settings.json`` and part of the resume check.
     ``max_steps``: the Taylor-step budget per cell (:func:`~.taylor.classify_batch`); a
-    cell that spends it is ``unfinished``. Part of the resume check.
+    cell that spends it is ``unfinished``. Part of the resume check. ``lanes``: the
+    lock-step lanes per device (None: the engine's rule, :func:`~.taylor.classify_batch`);
+    a speed setting only, the results do not depend on it.
     Multi-device and multi-host use: module docstring.
     """
     t_start = time.perf_counter()
@@ -526,6 +529,9 @@ def run_sweep(
     if (isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer))
             or not 0 < max_steps < 2**31):
         raise ValueError(f"max_steps must be an int in [1, 2^31), got {max_steps!r}")
+    if lanes is not None and (isinstance(lanes, bool) or not isinstance(lanes, (int, np.integer))
+                              or lanes < 1):
+        raise ValueError(f"lanes must be None or an int >= 1, got {lanes!r}")
     per_craft, per_w0 = inertia.ndim == 2, w0.ndim == 2
     dt = _resolve_dtype(dtype)
     if tol is None:
@@ -595,14 +601,15 @@ def run_sweep(
             _agree(digest, err, "reading out_dir")
         return _run_locked(craft, T, inertia, w0, te, tol, dt, core, core_json, digest, out,
                            have, out_dir, progress, n_chunks, cs, devices, t_start, c_start,
-                           int(max_steps))
+                           int(max_steps), lanes)
     finally:
         if lock is not None:
             _release_lock(lock)
 
 
 def _run_locked(craft, T, inertia, w0, te, tol, dt, core, core_json, digest, out, have,
-                out_dir, progress, n_chunks, cs, devices, t_start, c_start, max_steps):
+                out_dir, progress, n_chunks, cs, devices, t_start, c_start, max_steps,
+                lanes=None):
     """The body of :func:`run_sweep` once the folder is held and read: compute this
     process's missing chunks, merge the processes' results, write the summary files."""
     n = T.shape[0]
@@ -629,7 +636,7 @@ def _run_locked(craft, T, inertia, w0, te, tol, dt, core, core_json, digest, out
             c_i = _cells_craft(craft, n, idx) if per_craft else craft
             w_i = w0[idx] if per_w0 else w0
             r = classify_batch(c_i, w_i, rows, t_end=te, tol=tol, dtype=dt,
-                               devices=devices, max_steps=max_steps)
+                               devices=devices, max_steps=max_steps, lanes=lanes)
             for k in _FIELDS:
                 out[k][cells] = np.asarray(getattr(r, k))[:cells.size]
             have[i] = True

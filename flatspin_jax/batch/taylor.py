@@ -792,17 +792,24 @@ def _locate(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, *, order, iters):
                      0.5 * (lo0 + h))
     tau0 = jnp.clip(tau0, lo0, h)
 
-    def newton(_, st):
-        lo, hi, tau = st
+    def newton(st):
+        lo, hi, tau, _, it = st
         gv, dg = g(tau)
         same = jnp.sign(gv) == jnp.sign(g0)
         lo = jnp.where(same, tau, lo)
         hi = jnp.where(same, hi, tau)
         tn = tau - gv / jnp.where(dg != 0, dg, 1.0)
         inside = (tn >= lo) & (tn <= hi)
-        return lo, hi, jnp.where(inside, tn, 0.5 * (lo + hi))
+        tn = jnp.where(inside, tn, 0.5 * (lo + hi))
+        return lo, hi, tn, jnp.max(jnp.abs(tn - tau) - tol_tau), it + 1
 
-    _, _, tau = lax.fori_loop(0, iters, newton, (lo0, h, tau0))
+    # Safeguarded Newton converges in a few iterations from the secant estimate; the
+    # block stops once no record's time moves by more than a few ulp of its step (at
+    # most ``iters`` iterations, the bisection fallback's bound).
+    tol_tau = 8.0 * jnp.finfo(h.dtype).eps * jnp.abs(h)
+    big = jnp.asarray(jnp.inf, h.dtype)
+    _, _, tau, _, _ = lax.while_loop(lambda st: (st[3] > 0) & (st[4] < iters), newton,
+                                     (lo0, h, tau0, big, 0))
     return t0 + tau
 
 

@@ -117,6 +117,13 @@ ZONE_ORDER = (FAST_RECOVERY, SLOW_RECOVERY, NO_RECOVERY_DIVERGENT, NO_RECOVERY_P
 #: Taylor steps.
 T_CAP = 12800.0
 
+#: Lock-step lanes of the run on to ``t_cap``. Its cells cross anywhere between t_end and
+#: t_cap, so the batch takes as many lock-step iterations as its longest cell whatever
+#: the width, and a narrow loop costs less per iteration (measured, 2 cores, the 1031
+#: cells of the 256^2 map to 12800 s, longest 4943 steps: 0.069 s on 64 lanes, 0.080 s
+#: on 128, 0.113 s on the engine's 256).
+EXTENSION_LANES = 64
+
 #: Refuse grids and lists above this many bytes of per-cell arrays (module docstring).
 MAX_CELL_BYTES = 4 * 2**30
 #: Bytes per cell while a map is held and written: torques, mirrored torques and mu
@@ -243,7 +250,7 @@ def _counts(zone) -> dict:
 
 
 def _engine(craft, omega0, torques, *, t_end, out_dir=None, resume=True, progress=False,
-            dtype=None, tol=None, settings=None, max_steps=None) -> dict:
+            dtype=None, tol=None, settings=None, max_steps=None, lanes=None) -> dict:
     """The one adapter to the batch engine :func:`flatspin_jax.batch.sweep.run_sweep`.
 
     The torques go as they are (the engine pads each batch to its size bucket itself, so
@@ -256,7 +263,8 @@ def _engine(craft, omega0, torques, *, t_end, out_dir=None, resume=True, progres
     torques = np.asarray(torques, dtype=np.float64)
     kw = {} if max_steps is None else {"max_steps": max_steps}
     r = run_sweep(craft, omega0, torques, t_end=t_end, out_dir=out_dir, resume=resume,
-                  progress=progress, dtype=dtype, tol=tol, settings=settings, **kw)
+                  progress=progress, dtype=dtype, tol=tol, settings=settings, lanes=lanes,
+                  **kw)
     return dict(motion=np.asarray(r.motion), t_sep=np.asarray(r.t_sep),
                 n_steps=np.asarray(r.n_steps), ok=np.asarray(r.ok),
                 compile_s=float(r.compile_s), elapsed_s=float(r.elapsed_s))
@@ -373,7 +381,7 @@ def classify_points(craft: Spacecraft, omega0, torques, *, t_end: float = 200.0,
         e = _engine(craft, omega0, T[idx], t_end=cap, out_dir=sub, resume=resume,
                     progress=progress, dtype=dtype, tol=tol,
                     settings={"extends": settings or {}, "map_t_end": float(t_end)},
-                    max_steps=max_steps)
+                    max_steps=max_steps, lanes=EXTENSION_LANES)
         for k in ("motion", "t_sep", "n_steps", "ok"):
             r[k] = r[k].copy()
             r[k][idx] = e[k]
