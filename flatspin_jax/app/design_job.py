@@ -18,10 +18,10 @@ Steps (each reported, each with its figure or table):
 6. the Pareto front |T| vs dE_max(inf) and t_sep (design.pareto) with this thruster marked.
 
 Steps 2, 3 (its burn) and 4 run in order; the least-propellant direction, the landscape
-and step 6, which do not need the recommended direction, and then step 5 and the Monte-
-Carlo of the recommended direction run in a second thread beside them (on a cold cache
-the two compile side by side; the numbers are those of a run in sequence). Figures go to
-the output folder; :func:`run_design` returns a JSON-ready dict. The grids, bisections
+and step 6, which do not need the recommended direction, and then their figures, step 5
+and the Monte-Carlo of the recommended direction run in a second thread beside them (on a
+cold cache the two compile side by side; the numbers are those of a run in sequence; the
+two threads draw their figures one at a time). Figures go to the output folder; :func:`run_design` returns a JSON-ready dict. The grids, bisections
 and samples of every step run on the Taylor batch engine (batch.grid, batch.taylor), the
 gradient searches and the answers' margins on the diffrax evaluator (recovery.evaluate),
 so the job compiles each kind of solve once per batch-size bucket; results pass from
@@ -35,6 +35,7 @@ import json
 import math
 import numbers
 import os
+import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -189,14 +190,12 @@ class _Log:
 def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dict:
     """Run the design job (module docstring) and write its figures to ``out_dir``."""
     import jax.numpy as jnp
-    import matplotlib.pyplot as plt
 
     from ..analytic.minor_axis import critical_torque
     from ..design.sensitivity import top_sensitivities
     from ..physics.body import Spacecraft
     from ..physics.states import flat_spin
     from ..physics.torque import Thruster
-    from . import plots
 
     log = _Log(progress)
     os.makedirs(out_dir, exist_ok=True)
@@ -225,55 +224,57 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     # compiles a program both need: flatspin_jax/programs.py). Each step's numbers are
     # those of a run in sequence; only the progress lines interleave.
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flatspin-design")
-    tilt = Future()  # the recommended tilt [deg], for the side thread's last two steps
-    side = pool.submit(_side_steps, craft, omega0, thruster, cfg, log, tilt)
+    # The recommended answer (its tilt [deg] and report["recommended"]), for the side
+    # thread's figures and its last two steps.
+    answer = Future()
+    side = pool.submit(_side_steps, craft, omega0, thruster, cfg, log, answer, out_dir)
     try:
         _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max,
-                    tilt, lambda: side.result()[4])
-        lean, land, pf, table, _ = side.result()
+                    answer, lambda: side.result()[4])
+        lean, land_png, pf, table, _, pareto_png = side.result()
     finally:
-        if not tilt.done():  # the main line failed before its answer: release the side
-            tilt.set_exception(RuntimeError("no recommended direction"))
+        if not answer.done():  # the main line failed before its answer: release the side
+            answer.set_exception(RuntimeError("no recommended direction"))
         pool.shutdown(wait=True, cancel_futures=True)
     report["sensitivity"] = table
     report["top_sensitivities"] = top_sensitivities(table, n=6)
     report["least_propellant"] = {k: (list(v) if isinstance(v, tuple) else v)
                                   for k, v in lean._asdict().items()}
-    rec = report["recommended"]
-    fig = plots.plot_cone_landscape(land, optimum_tilt_deg=tuple(rec["tilt_deg"]),
-                                    path=os.path.join(out_dir, "landscape.png"))
-    plt.close(fig)
-    figures["landscape"] = os.path.join(out_dir, "landscape.png")
+    figures["landscape"] = land_png
     if pf is not None:
         report["pareto"] = pf.to_json()
-        fig = plots.plot_pareto(pf, mark={"magnitude": rec["torque_magnitude"],
-                                          "dE_max_final": rec["dE_max_final"],
-                                          "t_sep": rec["events"]["t_sep"]},
-                                path=os.path.join(out_dir, "pareto.png"))
-        plt.close(fig)
-        figures["pareto"] = os.path.join(out_dir, "pareto.png")
+        figures["pareto"] = pareto_png
     report["elapsed_s"] = round(time.perf_counter() - log.t0, 1)
     with open(os.path.join(out_dir, "design.json"), "w") as fh:
         json.dump(_clean(report), fh, indent=1, allow_nan=False)
     return _clean(report)
 
 
-def _side_steps(craft, omega0, thruster, cfg, log, tilt):
+#: pyplot keeps one registry of open figures for the process: the two threads of the
+#: job draw their figures one at a time.
+_PYPLOT = threading.Lock()
+
+
+def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
     """The steps run beside the main line: those that do not need the recommended
     direction, the least-propellant direction (design.burn), the objective landscape
     over the cone (design.thruster) and the Pareto front (design.pareto; None without
-    it), then, once the future ``tilt`` has the recommended tilt, step 5 (the
-    sensitivities, sensitivity.py) and the Monte-Carlo of the recommended direction
-    (:func:`_mc_judge`; None without it). Their own progress lines are left out (they
-    would interleave with the main line's)."""
+    it), then, once the future ``answer`` has the recommended tilt and its report entry,
+    their figures (landscape.png, pareto.png), step 5 (the sensitivities,
+    sensitivity.py) and the Monte-Carlo of the recommended direction (:func:`_mc_judge`;
+    None without it). Returns (lean, landscape figure path, Pareto front, sensitivity
+    table, Monte-Carlo, Pareto figure path or None). Their own progress lines are left
+    out (they would interleave with the main line's)."""
     import jax.numpy as jnp
+    import matplotlib.pyplot as plt
 
     from ..design.burn import burn_search
     from ..design.sensitivity import thruster_sensitivity_table
     from ..design.thruster import cone_landscape
+    from . import plots
 
     def abandoned():  # the main line failed: its error is the job's, stop here
-        return tilt.done() and tilt.exception() is not None
+        return answer.done() and answer.exception() is not None
 
     log(f"(alongside) least-propellant direction with final nutation <= "
         f"{cfg.nu_max_deg:g} deg ...")
@@ -293,7 +294,21 @@ def _side_steps(craft, omega0, thruster, cfg, log, tilt):
         # paper craft the front is the same as with three (every dE_max(inf), t_sep and
         # alpha equal to the printed 5 digits, measured) at a third of the Adam lanes.
         pf = pareto_front(craft, omega0, t_end=cfg.t_end_s, progress=False, max_starts=1)
-    recommended = tilt.result()
+    recommended, rec = answer.result()
+    # The figures are drawn here, beside the main line's robust search (XLA, outside
+    # Python's lock), rather than after it.
+    land_png = os.path.join(out_dir, "landscape.png")
+    with _PYPLOT:
+        plt.close(plots.plot_cone_landscape(land, optimum_tilt_deg=tuple(rec["tilt_deg"]),
+                                            path=land_png))
+    pareto_png = None
+    if pf is not None:
+        pareto_png = os.path.join(out_dir, "pareto.png")
+        with _PYPLOT:
+            plt.close(plots.plot_pareto(pf, mark={"magnitude": rec["torque_magnitude"],
+                                                  "dE_max_final": rec["dE_max_final"],
+                                                  "t_sep": rec["events"]["t_sep"]},
+                                        path=pareto_png))
     log("(alongside) sensitivities at the recommended direction (forward-mode Jacobian) ...")
     table = thruster_sensitivity_table(craft, abs(cfg.spin_rpm) * math.pi / 30, thruster,
                                        jnp.deg2rad(jnp.asarray(recommended)))
@@ -303,15 +318,15 @@ def _side_steps(craft, omega0, thruster, cfg, log, tilt):
             "samples) ...")
         mc = _mc_judge(craft, thruster, recommended, cfg)
     log("(alongside) done")
-    return lean, land, pf, table, mc
+    return lean, land_png, pf, table, mc, pareto_png
 
 
-def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max, tilt,
+def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max, answer,
                 recommended_mc):
     """Steps 2-4 of the module docstring, in order: the recommended direction (its tilt
-    [deg] also to the future ``tilt``), its burn and trajectory figure, robustness (into
-    ``report``; ``recommended_mc()`` waits for the side thread's Monte-Carlo of the
-    recommended direction)."""
+    [deg] and report entry also to the future ``answer``), its burn and trajectory figure,
+    robustness (into ``report``; ``recommended_mc()`` waits for the side thread's
+    Monte-Carlo of the recommended direction)."""
     import jax
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
@@ -342,7 +357,7 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
         "converged": bool(best.converged), "steps": int(best.steps),
     }
     report["recommended"] = rec
-    tilt.set_result(tuple(best.tilt_deg))
+    answer.set_result((tuple(best.tilt_deg), rec))
     log(f"recommended tilt {best.tilt_deg[0]:+.2f}, {best.tilt_deg[1]:+.2f} deg: "
         f"dE_max(inf) = {rec['dE_max_final']:.4f} N m, t_sep = {rec['events']['t_sep']:.2f} s")
 
@@ -366,11 +381,11 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
     dE = np.asarray(delta_E_max(craft, jnp.asarray(ys)))
     nu_coast = np.degrees(np.asarray(jax.vmap(lambda y: coast_nutation_angle(craft, y))(
         jnp.asarray(ys))))
-    fig = plots.plot_design_trajectory(ts, ys, dE, nu_coast, rec["events"], t_off=t_off,
-                                       nu_max_deg=cfg.nu_max_deg,
-                                       dE_max_final=rec["dE_max_final"],
-                                       path=os.path.join(out_dir, "trajectory.png"))
-    plt.close(fig)
+    with _PYPLOT:
+        plt.close(plots.plot_design_trajectory(ts, ys, dE, nu_coast, rec["events"],
+                                               t_off=t_off, nu_max_deg=cfg.nu_max_deg,
+                                               dE_max_final=rec["dE_max_final"],
+                                               path=os.path.join(out_dir, "trajectory.png")))
     figures["trajectory"] = os.path.join(out_dir, "trajectory.png")
 
     # 4. robustness.
