@@ -17,7 +17,8 @@ global setting. A command that owns its process sets a folder with :func:`use_fo
 ``FLATSPIN_NO_CACHE=1`` turns both off).
 
 **What makes a program's file.** Its name holds a key of everything the program depends
-on: the caller's ``name``, the function (module and qualified name), the tree structure
+on: the caller's ``name`` and ``emitters`` (the XLA options it compiles with,
+:data:`EMITTERS`), the function (module and qualified name), the tree structure
 of the arguments and the shapes and dtypes of their arrays, every non-array leaf (the
 static ones: described by their ``repr``, functions by module and qualified name), the
 JAX and jaxlib versions, the backend, the precision flag and a hash of this package's
@@ -48,7 +49,17 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["call", "prefetch", "keeping", "use_folder", "source_hash", "waited_seconds"]
+__all__ = ["call", "prefetch", "keeping", "use_folder", "source_hash", "waited_seconds",
+           "EMITTERS"]
+
+#: XLA:CPU compile options of a kept program, by the ``emitters`` argument of :func:`call`.
+#: "elemental": XLA:CPU's elemental IR emitters instead of its newer MLIR fusion emitters,
+#: for the diffrax programs (the solves, the Adam steps, the Jacobians): measured on a cold
+#: ``flatspin design`` (2 cores), 125 -> 112 s of CPU time and 76 -> 69 s of wall, the warm
+#: run as fast (18.7 against 18.8 s), the numbers equal to ~1e-10 relative. "fusion":
+#: XLA's default, for the Taylor engine, whose lock-step loop runs 1.6x faster with it (the
+#: 256^2 zone map 0.62 against 1.01 s, the 10^4 Monte-Carlo tails 3.0 against 4.6 s).
+EMITTERS = {"elemental": {"xla_cpu_use_fusion_emitters": False}, "fusion": {}}
 
 _FOLDER: str | None = None
 _SOURCE_HASH: str | None = None
@@ -113,7 +124,7 @@ def _describe(leaf: Any) -> str | None:
     return None if " at 0x" in text else f"{type(leaf).__name__}:{text}"
 
 
-def _key(name: str, fun: Callable, in_tree, static, specs) -> str | None:
+def _key(name: str, fun: Callable, in_tree, static, specs, emitters: str) -> str | None:
     import jax
     import jaxlib
 
@@ -124,9 +135,9 @@ def _key(name: str, fun: Callable, in_tree, static, specs) -> str | None:
     tree = str(in_tree)
     if " at 0x" in tree:
         return None
-    parts = [name, source_hash(), jax.__version__, jaxlib.__version__, jax.default_backend(),
-             str(bool(jax.config.jax_enable_x64)), tree, str(jax.tree.structure(static)),
-             *described, *(f"{s.shape}{s.dtype}" for s in specs)]
+    parts = [name, emitters, source_hash(), jax.__version__, jaxlib.__version__,
+             jax.default_backend(), str(bool(jax.config.jax_enable_x64)), tree,
+             str(jax.tree.structure(static)), *described, *(f"{s.shape}{s.dtype}" for s in specs)]
     return hashlib.sha256("\x1f".join(parts).encode()).hexdigest()[:24]
 
 
@@ -178,7 +189,7 @@ def _store(path, exp, out_tree) -> None:
             os.remove(tmp)
 
 
-def _place(name, fun, args):
+def _place(name, fun, args, emitters):
     """(file path or None where the key cannot describe the program, array leaves, their
     tree, the static part, the leaves' specs) of ``fun(*args)``."""
     import equinox as eqx
@@ -187,21 +198,24 @@ def _place(name, fun, args):
     dynamic, static = eqx.partition(args, eqx.is_array)
     leaves, in_tree = jax.tree.flatten(dynamic)
     specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
-    key = _key(name, fun, in_tree, static, specs)
+    key = _key(name, fun, in_tree, static, specs, emitters)
     path = None if key is None else os.path.join(_FOLDER, f"program-{name}-{key}.bin")
     return path, leaves, in_tree, static, specs
 
 
-def call(name: str, fun: Callable, *args):
+def call(name: str, fun: Callable, *args, emitters: str = "elemental"):
     """``fun(*args)`` compiled as by ``equinox.filter_jit`` (arrays traced, the other
     leaves static), through a program file in the folder of :func:`use_folder` where one
-    is set (module docstring). ``name`` names the program in its file name; the key holds
-    ``fun`` and the arguments' structure, so one name may serve several functions. Where
-    no folder is set (the default, and every library use), this is
-    ``equinox.filter_jit(fun)(*args)``."""
+    is set (module docstring), compiled with the XLA options ``EMITTERS[emitters]``.
+    ``name`` names the program in its file name; the key holds ``fun`` and the arguments'
+    structure, so one name may serve several functions. Where no folder is set (the
+    default, and every library use), this is ``equinox.filter_jit(fun)(*args)`` with
+    XLA's default options."""
+    if emitters not in EMITTERS:
+        raise ValueError(f"emitters must be one of {sorted(EMITTERS)}, got {emitters!r}")
     if _FOLDER is None:
         return _jitted(fun)(*args)
-    path, leaves, in_tree, static, specs = _place(name, fun, args)
+    path, leaves, in_tree, static, specs = _place(name, fun, args, emitters)
     if path is None:
         return _jitted(fun)(*args)
     if path not in _LOADED or path not in _RAN:
@@ -217,7 +231,7 @@ def call(name: str, fun: Callable, *args):
         try:
             if path not in _LOADED:
                 _RAN.discard(path)
-                _prepare(path, fun, in_tree, static, specs)
+                _prepare(path, fun, in_tree, static, specs, emitters)
             if _LOADED[path] is not None and path not in _RAN:
                 out = _run(path, leaves)
                 _RAN.add(path)
@@ -229,8 +243,10 @@ def call(name: str, fun: Callable, *args):
     return _run(path, leaves)
 
 
-def prefetch(name: str, fun: Callable, *args) -> threading.Thread | None:
-    """Start :func:`call` ``(name, fun, *args)`` in a background thread and return it
+def prefetch(name: str, fun: Callable, *args,
+             emitters: str = "elemental") -> threading.Thread | None:
+    """Start :func:`call` ``(name, fun, *args, emitters=emitters)`` in a background thread
+    and return it
     (None where no folder is set: the library compiles nothing ahead; None where the
     program is not kept, has run already or is being compiled), its output
     discarded: a caller that knows the shapes of a program it will need later (an Adam
@@ -241,13 +257,13 @@ def prefetch(name: str, fun: Callable, *args) -> threading.Thread | None:
     the caller's own call then meets it again."""
     if _FOLDER is None:
         return None
-    path = _place(name, fun, args)[0]
+    path = _place(name, fun, args, emitters)[0]
     if path is None or path in _RAN or _lock(path).locked():
         return None  # not kept, already compiled, or being compiled
 
     def run():
         try:
-            call(name, fun, *args)
+            call(name, fun, *args, emitters=emitters)
         except Exception:  # the caller's own call reports it
             pass
 
@@ -285,7 +301,7 @@ def _lock(path: str) -> threading.Lock:
         return _LOCKS.setdefault(path, threading.Lock())
 
 
-def _prepare(path, fun, in_tree, static, specs) -> None:
+def _prepare(path, fun, in_tree, static, specs, emitters) -> None:
     """Load or export the program of ``path`` into ``_LOADED`` (None: not exportable)."""
     import jax
 
@@ -301,5 +317,6 @@ def _prepare(path, fun, in_tree, static, specs) -> None:
                 _store(path, *got)
         if got is not None:
             exp, out_tree = got
-            _LOADED[path] = (jax.jit(exp.call), out_tree)
+            _LOADED[path] = (jax.jit(exp.call, compiler_options=EMITTERS[emitters] or None),
+                             out_tree)
 

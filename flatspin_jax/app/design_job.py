@@ -21,11 +21,12 @@ Steps 2, 3 (its burn) and 4 run in order; the least-propellant direction, the la
 and step 6, which do not need the recommended direction, and then their figures, step 5
 and the Monte-Carlo of the recommended direction run in a second thread beside them (on a
 cold cache the two compile side by side; the numbers are those of a run in sequence; the
-two threads draw their figures one at a time). Figures go to the output folder; :func:`run_design` returns a JSON-ready dict. The grids, bisections
-and samples of every step run on the Taylor batch engine (batch.grid, batch.taylor), the
-gradient searches and the answers' margins on the diffrax evaluator (recovery.evaluate),
-so the job compiles each kind of solve once per batch-size bucket; results pass from
-step to step instead of being solved again.
+two threads draw their figures one at a time). Figures go to the output folder;
+:func:`run_design` returns a JSON-ready dict. The grids, bisections and samples of every
+step run on the Taylor batch engine (batch.grid, batch.taylor), the gradient searches
+and the answers' margins on the diffrax evaluator (recovery.evaluate), so the job
+compiles each kind of solve once per batch-size bucket; results pass from step to step
+instead of being solved again.
 """
 
 from __future__ import annotations

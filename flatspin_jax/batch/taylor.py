@@ -1264,8 +1264,10 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
                                k if kc is None else kc[:1], order, double, devices[0],
                                prefetch=True)
     if nd == 1:
+        # XLA's fusion emitters: the lock-step loop runs 1.6x faster with them
+        # (flatspin_jax/programs.py, EMITTERS).
         out, _ = programs.call("taylor_lanes", _lanes_program, *cols, w0_arg, k_arg, te, tp,
-                               live, kw)
+                               live, kw, emitters="fusion")
     else:
         f = _sharded(mesh, kw, w0 is None, kc is not None, tp is not None,
                      inertia.ndim == 2)
@@ -1434,8 +1436,10 @@ def _locate_host(Z, W, Lo, Hi, m, kind, k, order, double, device, prefetch=False
                     for i in range(3)) if per_k else k)
         kw = dict(order=order, iters=12 if double else 8)
         if prefetch:
-            return programs.prefetch("taylor_locate", _locate_program, *args, kb, kw)
-        out.append(programs.call("taylor_locate", _locate_program, *args, kb, kw))
+            return programs.prefetch("taylor_locate", _locate_program, *args, kb, kw,
+                                     emitters="fusion")
+        out.append(programs.call("taylor_locate", _locate_program, *args, kb, kw,
+                                 emitters="fusion"))
     return np.concatenate([np.asarray(r) for r in out])[:n]
 
 
