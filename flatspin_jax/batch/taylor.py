@@ -792,27 +792,20 @@ def _locate(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, *, order, iters):
                      0.5 * (lo0 + h))
     tau0 = jnp.clip(tau0, lo0, h)
 
-    def newton(st):
-        lo, hi, tau, done, it = st
+    def newton(_, st):
+        lo, hi, tau = st
         gv, dg = g(tau)
         same = jnp.sign(gv) == jnp.sign(g0)
-        lo_n = jnp.where(same, tau, lo)
-        hi_n = jnp.where(same, hi, tau)
+        lo = jnp.where(same, tau, lo)
+        hi = jnp.where(same, hi, tau)
         tn = tau - gv / jnp.where(dg != 0, dg, 1.0)
-        inside = (tn >= lo_n) & (tn <= hi_n)
-        tn = jnp.where(inside, tn, 0.5 * (lo_n + hi_n))
-        # A record that has converged keeps its time: its result is then that of its own
-        # iterations, whatever else shares the block.
-        keep = done | (jnp.abs(tn - tau) <= tol_tau)
-        return (jnp.where(done, lo, lo_n), jnp.where(done, hi, hi_n),
-                jnp.where(done, tau, tn), keep, it + 1)
+        inside = (tn >= lo) & (tn <= hi)
+        return lo, hi, jnp.where(inside, tn, 0.5 * (lo + hi))
 
-    # Safeguarded Newton converges in a few iterations from the secant estimate; the
-    # block stops once every record moved by at most a few ulp of its step in its last
-    # iteration (at most ``iters`` iterations, the bisection fallback's bound).
-    tol_tau = 8.0 * jnp.finfo(h.dtype).eps * jnp.abs(h)
-    _, _, tau, _, _ = lax.while_loop(lambda st: ~jnp.all(st[3]) & (st[4] < iters), newton,
-                                     (lo0, h, tau0, jnp.zeros(h.shape, bool), 0))
+    # A fixed number of iterations: stopping a block early where its records have
+    # converged was no faster (their times then frozen, so that a record's result does
+    # not depend on its block: measured on the 256^2 map, 0.12 s against 0.11 s).
+    _, _, tau = lax.fori_loop(0, iters, newton, (lo0, h, tau0))
     return t0 + tau
 
 
