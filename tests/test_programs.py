@@ -122,3 +122,31 @@ def test_prefetch_compiles_in_the_background_once(store, monkeypatch):
     assert len(list(store.iterdir())) == 1
     programs.use_folder(None)
     assert programs.prefetch("poly", _poly, x, y, 2) is None
+
+
+def test_emitters_are_part_of_the_program(store, monkeypatch):
+    # The two emitter choices are two programs (two files, two compilations) giving the
+    # same numbers; an unknown choice is refused before anything is traced.
+    monkeypatch.setattr(programs, "_RAN", set())
+    x, y = np.arange(5.0), np.linspace(0.0, 1.0, 5)
+    a = programs.call("poly", _poly, x, y, 2)
+    b = programs.call("poly", _poly, x, y, 2, emitters="fusion")
+    assert len(list(store.iterdir())) == 2
+    np.testing.assert_allclose(a["s"], b["s"], rtol=1e-15)
+    with pytest.raises(ValueError, match="emitters"):
+        programs.call("poly", _poly, x, y, 2, emitters="llvm")
+
+
+def test_prefetches_start_nothing_without_a_folder():
+    # Library use: no folder, so the design job's prefetches of the evaluator and the
+    # sensitivities' Jacobian build nothing and return None.
+    import flatspin_jax as fs
+    from flatspin_jax.design.sensitivity import prefetch_thruster_sensitivity
+    from flatspin_jax.recovery.evaluate import prefetch_evaluate
+
+    programs.use_folder(None)
+    craft = fs.Spacecraft(200.0, 300.0, 400.0)
+    w0 = np.array([0.0, 0.0, 0.5236])
+    assert prefetch_evaluate(craft, w0, np.array([[10.0, -10.0, 0.0]]), margins=True) is None
+    thruster = fs.Thruster((0.0, 0.0, 0.8), 20.0, (-0.7071, -0.7071, 0.0))
+    assert prefetch_thruster_sensitivity(craft, 0.5236, thruster) is None

@@ -266,13 +266,15 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
     None without it). Returns (lean, landscape figure path, Pareto front, sensitivity
     table, Monte-Carlo, Pareto figure path or None). Their own progress lines are left
     out (they would interleave with the main line's)."""
-    import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
     from ..design.burn import burn_search
-    from ..design.sensitivity import thruster_sensitivity_table
+    from ..design.sensitivity import prefetch_thruster_sensitivity, thruster_sensitivity_table
     from ..design.thruster import cone_landscape
+    from ..physics.units import rpm_to_rad_s
     from . import plots
+
+    spin = rpm_to_rad_s(abs(cfg.spin_rpm))  # Omega0 of the sensitivities [rad/s]
 
     def abandoned():  # the main line failed: its error is the job's, stop here
         return answer.done() and answer.exception() is not None
@@ -286,6 +288,9 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
         return None
     log(f"(alongside) objective landscape over the cone ({cfg.landscape_n}^2 directions) ...")
     land = cone_landscape(craft, omega0, thruster, n=cfg.landscape_n, t_end=cfg.t_end_s)
+    # Step 5's Jacobian compiles meanwhile (its shapes do not depend on the direction),
+    # where a command keeps its programs: it would otherwise wait for the answer.
+    prefetch_thruster_sensitivity(craft, spin, thruster, t_end=cfg.t_end_s)
     pf = None
     if cfg.pareto and not abandoned():
         from ..design.pareto import pareto_front
@@ -311,8 +316,9 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
                                                   "t_sep": rec["events"]["t_sep"]},
                                         path=pareto_png))
     log("(alongside) sensitivities at the recommended direction (forward-mode Jacobian) ...")
-    table = thruster_sensitivity_table(craft, abs(cfg.spin_rpm) * math.pi / 30, thruster,
-                                       jnp.deg2rad(jnp.asarray(recommended)))
+    table = thruster_sensitivity_table(craft, spin, thruster,
+                                       np.radians(np.asarray(recommended, dtype=float)),
+                                       t_end=cfg.t_end_s)
     mc = None
     if cfg.mc_samples:
         log(f"(alongside) Monte-Carlo of the recommended direction ({cfg.mc_samples} "
