@@ -303,7 +303,10 @@ def main(argv=None):
             res[f"scipy DOP853 rtol={args.rtol:g}"] = r
         if not args.no_diffrax:
             didx = np.sort(rng.choice(idx, size=min(args.diffrax_cells, idx.size), replace=False))
-            r = run_diffrax(cells[didx], args.rtol, args.atol, max_steps=32768)
+            # Tsit5 at rtol 1e-10 takes up to ~42 000 steps (accepted and rejected) on the
+            # fast cells that spin up to ~20 rad/s by 200 s: with 32 768 they ran out and
+            # were (rightly) reported unfinished.
+            r = run_diffrax(cells[didx], args.rtol, args.atol, max_steps=65536)
             r["wall_subset"], r["wall"] = r["wall"], r["wall"] * N / len(didx)
             r["extrap"], r["subset"] = True, didx
             res[f"diffrax vmap Tsit5 rtol={args.rtol:g}"] = r
