@@ -56,7 +56,8 @@ __all__ = ["call", "prefetch", "keeping", "use_folder", "source_hash", "waited_s
 #: "elemental": XLA:CPU's elemental IR emitters instead of its newer MLIR fusion emitters,
 #: for the diffrax programs (the solves, the Adam steps, the Jacobians): measured on a cold
 #: ``flatspin design`` (2 cores), 125 -> 112 s of CPU time and 76 -> 69 s of wall, the warm
-#: run as fast (18.7 against 18.8 s), the numbers equal to ~1e-10 relative. "fusion":
+#: run as fast (18.7 against 18.8 s), design.json the same to 1e-8 relative (one derivative
+#: at the optimum, itself ~0, to 2e-6). "fusion":
 #: XLA's default, for the Taylor engine, whose lock-step loop runs 1.6x faster with it (the
 #: 256^2 zone map 0.62 against 1.01 s, the 10^4 Monte-Carlo tails 3.0 against 4.6 s).
 EMITTERS = {"elemental": {"xla_cpu_use_fusion_emitters": False}, "fusion": {}}
