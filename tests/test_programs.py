@@ -136,17 +136,3 @@ def test_emitters_are_part_of_the_program(store, monkeypatch):
     with pytest.raises(ValueError, match="emitters"):
         programs.call("poly", _poly, x, y, 2, emitters="llvm")
 
-
-def test_prefetches_start_nothing_without_a_folder():
-    # Library use: no folder, so the design job's prefetches of the evaluator and the
-    # sensitivities' Jacobian build nothing and return None.
-    import flatspin_jax as fs
-    from flatspin_jax.design.sensitivity import prefetch_thruster_sensitivity
-    from flatspin_jax.recovery.evaluate import prefetch_evaluate
-
-    programs.use_folder(None)
-    craft = fs.Spacecraft(200.0, 300.0, 400.0)
-    w0 = np.array([0.0, 0.0, 0.5236])
-    assert prefetch_evaluate(craft, w0, np.array([[10.0, -10.0, 0.0]]), margins=True) is None
-    thruster = fs.Thruster((0.0, 0.0, 0.8), 20.0, (-0.7071, -0.7071, 0.0))
-    assert prefetch_thruster_sensitivity(craft, 0.5236, thruster) is None

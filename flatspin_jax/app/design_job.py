@@ -269,7 +269,7 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
     import matplotlib.pyplot as plt
 
     from ..design.burn import burn_search
-    from ..design.sensitivity import prefetch_thruster_sensitivity, thruster_sensitivity_table
+    from ..design.sensitivity import thruster_sensitivity_table
     from ..design.thruster import cone_landscape
     from ..physics.units import rpm_to_rad_s
     from . import plots
@@ -288,9 +288,6 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
         return None
     log(f"(alongside) objective landscape over the cone ({cfg.landscape_n}^2 directions) ...")
     land = cone_landscape(craft, omega0, thruster, n=cfg.landscape_n, t_end=cfg.t_end_s)
-    # Step 5's Jacobian compiles meanwhile (its shapes do not depend on the direction),
-    # where a command keeps its programs: it would otherwise wait for the answer.
-    prefetch_thruster_sensitivity(craft, spin, thruster, t_end=cfg.t_end_s)
     pf = None
     if cfg.pareto and not abandoned():
         from ..design.pareto import pareto_front

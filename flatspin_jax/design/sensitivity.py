@@ -54,8 +54,7 @@ from ..recovery.margins import recovery_margins
 from ..recovery.simulate import SolverOptions
 
 __all__ = ["METRICS", "PARAMETERS", "THRUSTER_METRICS", "THRUSTER_PARAMETERS",
-           "sensitivity_table", "thruster_sensitivity_table", "prefetch_thruster_sensitivity",
-           "format_sensitivity_table",
+           "sensitivity_table", "thruster_sensitivity_table", "format_sensitivity_table",
            "top_sensitivities", "critical_torque_of"]
 
 METRICS = ("T1_star", "t_sep", "dE_max_final", "fast_margin", "w1_first_min")
@@ -223,36 +222,6 @@ def _thruster_jacobians(theta, nominal, t_end):
     return y, T, jac
 
 
-def _thruster_inputs(craft, Omega0, thruster, tilt):
-    """Checked (theta, nominal direction, tilt) of :func:`thruster_sensitivity_table`:
-    theta = (A, B, C, Omega0, F, tilt_a, tilt_b, r_x, r_y, r_z) (numpy)."""
-    if not isinstance(thruster, Thruster):
-        raise TypeError(f"thruster must be a flatspin_jax.Thruster, got {thruster!r}")
-    tilt = np.asarray(tilt, dtype=np.float64).ravel()
-    if tilt.shape != (2,) or not np.all(np.isfinite(tilt)):
-        raise ValueError(f"tilt needs 2 finite angles (a, b) [rad], got {tilt!r}")
-    if not (math.isfinite(float(Omega0)) and float(Omega0) > 0):
-        raise ValueError(f"Omega0 must be a positive spin rate [rad/s], got {Omega0!r}")
-    r = np.asarray(thruster.position, dtype=np.float64)
-    theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0),
-                      float(thruster.force), *tilt, *r])
-    return theta, np.asarray(thruster.nominal_direction, dtype=np.float64), tilt
-
-
-def prefetch_thruster_sensitivity(craft: Spacecraft, Omega0, thruster: Thruster,
-                                  tilt=(0.0, 0.0), *, t_end: float = 200.0):
-    """Compile the program of :func:`thruster_sensitivity_table` for these arguments in a
-    background thread (:func:`flatspin_jax.programs.prefetch`: only where a command keeps
-    its programs; returns the thread or None). Its shapes do not depend on the tilt, so a
-    caller that will want the table at a direction it does not know yet (the design job,
-    before its search has ended) may start it with any tilt."""
-    if not programs.keeping():
-        return None
-    theta, nominal, _ = _thruster_inputs(craft, Omega0, thruster, tilt)
-    return programs.prefetch("thruster_jacobians", _thruster_jacobians, jnp.asarray(theta),
-                             jnp.asarray(nominal), jnp.asarray(float(t_end)))
-
-
 def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
                                tilt=(0.0, 0.0), *, t_end: float = 200.0) -> dict:
     """Derivatives and elasticities of the recovery metrics w.r.t. the inertias, the spin
@@ -284,8 +253,18 @@ def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
     (tilt in deg) and the torque T1, T2, T3 [N m] at this tilt, ``"_units"``, ``"_legend"``
     and ``"_thruster"`` (position, nominal direction, tilt [rad], torque as lists).
     """
-    theta, nominal, tilt = _thruster_inputs(craft, Omega0, thruster, tilt)
-    r, F = theta[7:], theta[4]
+    if not isinstance(thruster, Thruster):
+        raise TypeError(f"thruster must be a flatspin_jax.Thruster, got {thruster!r}")
+    tilt = np.asarray(tilt, dtype=np.float64).ravel()
+    if tilt.shape != (2,) or not np.all(np.isfinite(tilt)):
+        raise ValueError(f"tilt needs 2 finite angles (a, b) [rad], got {tilt!r}")
+    if not (math.isfinite(float(Omega0)) and float(Omega0) > 0):
+        raise ValueError(f"Omega0 must be a positive spin rate [rad/s], got {Omega0!r}")
+    r = np.asarray(thruster.position, dtype=np.float64)
+    F = float(thruster.force)
+    theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0), F,
+                      *tilt, *r])
+    nominal = jnp.asarray(thruster.nominal_direction, dtype=jnp.float64)
     y, T, jac = programs.call("thruster_jacobians", _thruster_jacobians, jnp.asarray(theta),
                               jnp.asarray(nominal), jnp.asarray(float(t_end)))
     y, T, jac = np.asarray(y), np.asarray(T), np.asarray(jac)

@@ -60,12 +60,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import programs
 from ..batch.grid import GridEvaluation, grid_evaluation
 from ..physics.body import Spacecraft
 from ..physics.torque import Face, Thruster, project_to_cone
 from ..recovery.classify import MOTION_NAMES
-from ..recovery.evaluate import Evaluation, as_inertia, evaluate, prefetch_evaluate
+from ..recovery.evaluate import Evaluation, as_inertia, evaluate
 from ..recovery.margins import recovery_margins
 from .adam import FORWARD, AdamOptions, forward_grad, prefetch_step, projected_adam
 
@@ -443,10 +442,6 @@ def thruster_search(
         # background meanwhile, where a command keeps its programs (adam.prefetch_step).
         prefetch_step(thruster_loss, xs[:n_starts], project_placement, None, loss_data(1.0),
                       options=options)
-        # and so does the evaluation of the finals (evaluate_placements below).
-        if programs.keeping():
-            prefetch_evaluate(craft, w0, placement_torques(place, xs[:n_starts]),
-                              t_end=t_end, margins=True)
     grid = grid_placements(craft, w0, place, xs, t_end)
     fast = grid.fast & np.isfinite(grid.dE_max_final)
     if not np.any(fast):

@@ -43,7 +43,7 @@ from .margins import recovery_margins
 from .simulate import SolverOptions, dynamic_scalar, simulate
 
 __all__ = ["BUCKETS", "EVALUATION_OPTIONS", "EVENT_FIELDS", "Evaluation", "evaluate",
-           "prefetch_evaluate", "map_padded", "as_inertia"]
+           "map_padded", "as_inertia"]
 
 #: Padded batch sizes: every batch runs in chunks of 32 lanes. One size, because each size
 #: is a compilation of its own (5-9 s on 2 cores, about the same for 4, 32 or 64 lanes)
@@ -118,7 +118,7 @@ def _bucket(n: int) -> int:
     return BUCKETS[-1]
 
 
-def map_padded(kernel: Callable, batched, *shared, prefetch: bool = False):
+def map_padded(kernel: Callable, batched, *shared):
     """``kernel(batch, *shared)`` over the leading axis of the pytree ``batched`` (numpy
     leaves, length N), padded to a bucket of :data:`BUCKETS` and chunked, so that one
     compilation of ``kernel`` per bucket serves every N. ``kernel`` (a module-level
@@ -126,11 +126,7 @@ def map_padded(kernel: Callable, batched, *shared, prefetch: bool = False):
     :func:`flatspin_jax.programs.call` (``equinox.filter_jit``, or a program kept on disk
     by a command) and returns a pytree of arrays with leading axis the batch (tuples,
     lists, dicts: no equinox modules, whose tree a kept program cannot restore). Returns
-    numpy leaves of length N. ``prefetch``: compile the first chunk's program in a
-    background thread instead (:func:`flatspin_jax.programs.prefetch`, only where a
-    command keeps its programs) and return its thread or None."""
-    if prefetch and not programs.keeping():
-        return None
+    numpy leaves of length N."""
     leaves, tree = jax.tree.flatten(batched)
     n = int(leaves[0].shape[0])
     if n == 0:
@@ -142,9 +138,6 @@ def map_padded(kernel: Callable, batched, *shared, prefetch: bool = False):
     outs = []
     for s in range(0, n + pad, size):
         chunk = jax.tree.unflatten(tree, [jnp.asarray(v[s:s + size]) for v in leaves])
-        if prefetch:
-            return programs.prefetch(getattr(kernel, "__name__", "kernel"), kernel, chunk,
-                                     *shared)
         outs.append(programs.call(getattr(kernel, "__name__", "kernel"), kernel, chunk,
                                   *shared))
     return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:n], *outs)
@@ -181,43 +174,6 @@ def _kernel(batch, t_end, options, margins, samples):
     return jax.vmap(one)(*batch)
 
 
-def _evaluation_inputs(craft, omega0, torque, margins, samples):
-    """Checked and broadcast inputs of :func:`evaluate`: (cols, shape) with cols the
-    (N, 3) inertia, state and torque columns of the batch shape ``shape``."""
-    samples = int(samples)
-    if samples < 0 or (samples and margins):
-        raise ValueError(f"samples must be >= 0 and without margins, got samples={samples}, "
-                         f"margins={margins}")
-    f = jnp.result_type(float)
-    inertia = as_inertia(craft).astype(f)
-    w0 = np.asarray(omega0, dtype=f)
-    T = np.asarray(torque, dtype=f)
-    if T.shape[-1:] == (2,):
-        T = np.concatenate([T, np.zeros(T.shape[:-1] + (1,), f)], axis=-1)
-    for name, v in (("inertia", inertia), ("omega0", w0), ("torque", T)):
-        if v.shape[-1:] != (3,):
-            raise ValueError(f"{name} needs 3 components in its last axis, got shape {v.shape}")
-    shape = np.broadcast_shapes(inertia.shape[:-1], w0.shape[:-1], T.shape[:-1])
-    n = int(np.prod(shape))
-    cols = tuple(np.broadcast_to(v, shape + (3,)).reshape(n, 3) for v in (inertia, w0, T))
-    return cols, shape
-
-
-def prefetch_evaluate(craft, omega0, torque, *, t_end=200.0,
-                      options: SolverOptions | None = None, margins: bool = False,
-                      samples: int = 0):
-    """Compile the program that :func:`evaluate` on these arguments would run, in a
-    background thread (:func:`flatspin_jax.programs.prefetch`: only where a command keeps
-    its programs). The program depends on the batch's size bucket and the settings, not on
-    the values, so a caller may start it with any torques of the right number before it
-    knows the ones it will evaluate (a search, before its optimum). Returns the thread or
-    None."""
-    cols, _ = _evaluation_inputs(craft, omega0, torque, margins, int(samples))
-    opts = EVALUATION_OPTIONS if options is None else options
-    return map_padded(_kernel, cols, dynamic_scalar(t_end), opts, bool(margins),
-                      int(samples), prefetch=True)
-
-
 def evaluate(craft, omega0, torque, *, t_end=200.0, options: SolverOptions | None = None,
              margins: bool = False, samples: int = 0) -> Evaluation:
     """Metrics, motion class and (``margins=True``) smooth margins of the recoveries from
@@ -234,7 +190,21 @@ def evaluate(craft, omega0, torque, *, t_end=200.0, options: SolverOptions | Non
     number of samples is a kernel of its own.
     """
     samples = int(samples)
-    cols, shape = _evaluation_inputs(craft, omega0, torque, margins, samples)
+    if samples < 0 or (samples and margins):
+        raise ValueError(f"samples must be >= 0 and without margins, got samples={samples}, "
+                         f"margins={margins}")
+    f = jnp.result_type(float)
+    inertia = as_inertia(craft).astype(f)
+    w0 = np.asarray(omega0, dtype=f)
+    T = np.asarray(torque, dtype=f)
+    if T.shape[-1:] == (2,):
+        T = np.concatenate([T, np.zeros(T.shape[:-1] + (1,), f)], axis=-1)
+    for name, v in (("inertia", inertia), ("omega0", w0), ("torque", T)):
+        if v.shape[-1:] != (3,):
+            raise ValueError(f"{name} needs 3 components in its last axis, got shape {v.shape}")
+    shape = np.broadcast_shapes(inertia.shape[:-1], w0.shape[:-1], T.shape[:-1])
+    n = int(np.prod(shape))
+    cols = tuple(np.broadcast_to(v, shape + (3,)).reshape(n, 3) for v in (inertia, w0, T))
     opts = EVALUATION_OPTIONS if options is None else options
     metrics, extra, sampled, code, fast = map_padded(_kernel, cols, dynamic_scalar(t_end),
                                                      opts, bool(margins), samples)
