@@ -6,11 +6,13 @@
       touched): its wall time, and the ``compile_s`` and ``elapsed_s`` (solve) it reports;
   (b) the engine alone in this process on the same cells and the same work:
       flatspin_jax.batch.taylor.classify_batch on all N^2 torques at t_end (warm: the
-      second call), plus what the CLI does on top for the same answer: the
-      fourth-quadrant cells without a crossing by t_end (flatspin_jax.batch.zonemap:
-      zone ``unresolved`` after the t_end pass) run again from t = 0 to the cap t_cap
-      (12800 s, zonemap.T_CAP) by classify_batch on the CLI's lanes for them
-      (zonemap.EXTENSION_LANES; warm);
+      second call; minima_times=False, as the map: it reports classes and t_sep and
+      locates no w1 minimum that does not decide a class, where heyoka's event
+      detection locates every one as it goes), plus what the CLI does on top for the
+      same answer: the fourth-quadrant cells without a crossing by t_end
+      (flatspin_jax.batch.zonemap: zone ``unresolved`` after the t_end pass) run again
+      from t = 0 to the cap t_cap (12800 s, zonemap.T_CAP) by classify_batch on the
+      CLI's lanes for them (zonemap.EXTENSION_LANES; warm);
   (b') the same on the engine split as the CLI splits it (run_sweep's strided chunks of
       its default chunk_size, then the extended cells), to locate a difference;
   (c) heyoka on the t_end pass via experiments/bench_zones.py's heyoka engine (a process
@@ -224,12 +226,14 @@ def main(argv=None):
             best = min(best, time.perf_counter() - t0)
         return out, best
 
-    r, eng_main = timed(lambda: classify_batch(craft, w0, cells, t_end=t_end))
+    r, eng_main = timed(lambda: classify_batch(craft, w0, cells, t_end=t_end,
+                                                      minima_times=False))
     zone = zonemap.split_zones(r.motion, cells, w0)
     ext = np.nonzero(zone == zonemap.UNRESOLVED)[0]
     if ext.size:
         e, eng_ext = timed(lambda: classify_batch(craft, w0, cells[ext], t_end=zonemap.T_CAP,
-                                                lanes=zonemap.EXTENSION_LANES))
+                                                lanes=zonemap.EXTENSION_LANES,
+                                                minima_times=False))
         motion = r.motion.copy()
         motion[ext] = e.motion
     else:
@@ -248,12 +252,14 @@ def main(argv=None):
     # (the engine pads every batch to its size bucket itself)
     chunk = inspect.signature(run_sweep).parameters["chunk_size"].default
     n_chunks = -(-len(cells) // chunk)
-    _, eng_chunks = timed(lambda: [classify_batch(craft, w0, cells[i::n_chunks], t_end=t_end)
+    _, eng_chunks = timed(lambda: [classify_batch(craft, w0, cells[i::n_chunks], t_end=t_end,
+                                                  minima_times=False)
                                    for i in range(n_chunks)])
     eng_pad = 0.0
     if ext.size:
         _, eng_pad = timed(lambda: classify_batch(craft, w0, cells[ext], t_end=zonemap.T_CAP,
-                                                lanes=zonemap.EXTENSION_LANES))
+                                                lanes=zonemap.EXTENSION_LANES,
+                                                minima_times=False))
     print(f"(b') the CLI's split on the engine: {n_chunks} strided chunk(s) of <= {chunk} "
           f"cells {eng_chunks:.2f} s, extension {ext.size} cells {eng_pad:.2f} s = "
           f"{eng_chunks + eng_pad:.2f} s", flush=True)

@@ -188,6 +188,24 @@ def test_interrupted_sweep_resumes(base, tmp_path, monkeypatch):
     assert len(calls) == N_CHUNKS
 
 
+def test_without_minima_times_the_same_classes_and_crossings(base, tmp_path):
+    # The zone map's setting: the w1 minima are not located. The classes and t_sep must be
+    # those of the full sweep, bit for bit (the rule reads a second minimum's step, or its
+    # located time where it shares the crossing's step, either way); the minima are NaN.
+    r = run_sweep(CRAFT, W0, GRID, chunk_size=CHUNK, out_dir=tmp_path, minima_times=False)
+    np.testing.assert_array_equal(r.motion, base.motion)
+    np.testing.assert_array_equal(r.t_sep, base.t_sep)
+    np.testing.assert_array_equal(r.n_steps, base.n_steps)
+    assert np.isnan(r.t_first_min_w1).all() and np.isnan(r.t_second_min_w1).all()
+    assert np.isfinite(base.t_first_min_w1).any()
+    # Part of the resume check: this folder does not serve a sweep that wants the minima.
+    with pytest.raises(ValueError, match="minima_times"):
+        run_sweep(CRAFT, W0, GRID, chunk_size=CHUNK, out_dir=tmp_path)
+    again = run_sweep(CRAFT, W0, GRID, chunk_size=CHUNK, out_dir=tmp_path, minima_times=False)
+    assert again.n_computed == 0
+    np.testing.assert_array_equal(again.motion, base.motion)
+
+
 def test_float32_agrees_with_float64(base):
     r = run_sweep(CRAFT, W0, GRID, chunk_size=CHUNK, dtype=jnp.float32)
     assert r.settings["dtype"] == "float32" and r.settings["tol"] == 1e-6
@@ -248,6 +266,8 @@ def test_progress_on_stderr_only_when_asked(base, capsys):
     (dict(lanes=0), "lanes"),
     (dict(lanes=True), "lanes"),
     (dict(lanes=64.0), "lanes"),
+    (dict(minima_times=None), "minima_times"),
+    (dict(minima_times=0), "minima_times"),
 ])
 def test_validation(kw, match):
     args = dict(torques=GRID[:4], omega0=W0)

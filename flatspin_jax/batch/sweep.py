@@ -135,7 +135,7 @@ _CSV_HEADER = "T1,T2,T3,motion,t_sep,t_first_min_w1,n_steps,ok"
 _LOCK = "sweep.lock"
 _FIELDS = ("motion", "t_sep", "t_first_min_w1", "t_second_min_w1", "n_steps", "ok")
 _HASHED = ("craft", "omega0", "t_end", "tol", "dtype", "n_chunks", "N", "torques_sha256",
-           "max_steps")
+           "max_steps", "minima_times")
 # Recorded in settings.json, not part of the resume check (the chunk membership depends on
 # n_chunks and N only, so a folder resumes on another device count with the same chunks).
 _META = ("settings_hash", "flatspin_jax_version", "jax_version", "n_devices", "n_processes",
@@ -499,6 +499,7 @@ def run_sweep(
     settings: dict | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
     lanes: int | None = None,
+    minima_times: bool = True,
 ) -> SweepResult:
     """Classify the recoveries of ``craft`` from ``omega0`` [rad/s] (one (3,) state, or
     (N, 3) per cell) under each constant body-fixed torque ``torques[i]`` [N m] (shape
@@ -519,7 +520,10 @@ def run_sweep(
     ``max_steps``: the Taylor-step budget per cell (:func:`~.taylor.classify_batch`); a
     cell that spends it is ``unfinished``. Part of the resume check. ``lanes``: the
     lock-step lanes per device (None: the engine's rule, :func:`~.taylor.classify_batch`);
-    a speed setting only, the results do not depend on it.
+    a speed setting only, the results do not depend on it. ``minima_times=False``: the w1
+    minima are not located (``t_first_min_w1``, ``t_second_min_w1`` NaN; the classes and
+    t_sep the same, :func:`~.taylor.classify_batch`), for a caller that reports neither
+    (the zone map); part of the resume check.
     Multi-device and multi-host use: module docstring.
     """
     t_start = time.perf_counter()
@@ -532,6 +536,8 @@ def run_sweep(
     if lanes is not None and (isinstance(lanes, bool) or not isinstance(lanes, (int, np.integer))
                               or lanes < 1):
         raise ValueError(f"lanes must be None or an int >= 1, got {lanes!r}")
+    if not isinstance(minima_times, (bool, np.bool_)):
+        raise ValueError(f"minima_times must be True or False, got {minima_times!r}")
     per_craft, per_w0 = inertia.ndim == 2, w0.ndim == 2
     dt = _resolve_dtype(dtype)
     if tol is None:
@@ -560,6 +566,8 @@ def run_sweep(
         "N": int(n),
         "torques_sha256": _sha256(T),
         "max_steps": int(max_steps),
+        # Only where False: a folder written with the minima times serves as before.
+        **({} if minima_times else {"minima_times": False}),
         **extra,
     }
     core = _jsonable(core)
@@ -601,7 +609,7 @@ def run_sweep(
             _agree(digest, err, "reading out_dir")
         return _run_locked(craft, T, inertia, w0, te, tol, dt, core, core_json, digest, out,
                            have, out_dir, progress, n_chunks, cs, devices, t_start, c_start,
-                           int(max_steps), lanes)
+                           int(max_steps), lanes, bool(minima_times))
     finally:
         if lock is not None:
             _release_lock(lock)
@@ -609,7 +617,7 @@ def run_sweep(
 
 def _run_locked(craft, T, inertia, w0, te, tol, dt, core, core_json, digest, out, have,
                 out_dir, progress, n_chunks, cs, devices, t_start, c_start, max_steps,
-                lanes=None):
+                lanes=None, minima_times=True):
     """The body of :func:`run_sweep` once the folder is held and read: compute this
     process's missing chunks, merge the processes' results, write the summary files."""
     n = T.shape[0]
@@ -636,7 +644,8 @@ def _run_locked(craft, T, inertia, w0, te, tol, dt, core, core_json, digest, out
             c_i = _cells_craft(craft, n, idx) if per_craft else craft
             w_i = w0[idx] if per_w0 else w0
             r = classify_batch(c_i, w_i, rows, t_end=te, tol=tol, dtype=dt,
-                               devices=devices, max_steps=max_steps, lanes=lanes)
+                               devices=devices, max_steps=max_steps, lanes=lanes,
+                               minima_times=minima_times)
             for k in _FIELDS:
                 out[k][cells] = np.asarray(getattr(r, k))[:cells.size]
             have[i] = True

@@ -847,8 +847,11 @@ def classify_batch(
     ``max_steps`` the Taylor steps per case: a case cut off by either is ``unfinished``
     (``ok`` False, module docstring), never a class. Rows with T1 < 0 are run as their
     mirror (:func:`half_plane`, module docstring).
-    ``minima_times=False`` skips locating the w1 minima (they are then only used where
-    they decide the class). ``schedule="auto"`` starts the cases expected to run
+    ``minima_times=False`` skips locating the w1 minima (only those that share the
+    crossing's step are located, where they decide the class; ``t_first_min_w1`` and
+    ``t_second_min_w1`` are then NaN): the classes and t_sep are the same, and a zone
+    map, which reports neither minimum, refines less than half the records (the 256^2
+    map: 45 310 instead of 104 407). ``schedule="auto"`` starts the cases expected to run
     longest first (see :func:`_schedule`), ``None`` keeps the input order; it changes
     only the wall time, never a result. The batch splits evenly over ``devices``
     (default: all local accelerators; on CPU one device, whose thread pool already uses
@@ -868,12 +871,12 @@ def classify_batch(
     t1 = np.full(n, nan)
     t2 = np.full(n, nan)
     # Records to refine: every crossing; the second minimum where it shares the
-    # crossing's step (then it decides the class) or when minima times are wanted.
+    # crossing's step (then it decides the class) or when minima times are wanted; the
+    # first minimum only then (the rule reads the second).
     same2 = found & (n_min >= 2) & (out["r2T"] == out["rsT"])
-    same1 = found & (n_min >= 1) & (out["r1T"] == out["rsT"])
     jobs = [("rs", found, True)]
     jobs.append(("r2", (n_min >= 2) if minima_times else same2, False))
-    jobs.append(("r1", (n_min >= 1) if minima_times else same1, False))
+    jobs.append(("r1", (n_min >= 1) if minima_times else np.zeros(n, bool), False))
     idx_all, is_sep, Zs, Ws, Ls, Hs = [], [], [], [], [], []
     for tag, sel, sep in jobs:
         idx = np.nonzero(sel)[0]
@@ -901,6 +904,8 @@ def classify_batch(
                        np.where((n_min >= 2) & ~same2, out["r2H"], nan))
     # A lane cut off by a budget has no class (its crossing may still be ahead).
     motion = np.asarray(motion_code_of(found, t_sep, t2_rule, out["ok"]))
+    if not minima_times:  # not located: the few located for the rule are not reported
+        t1, t2 = np.full(n, nan), np.full(n, nan)
     return TaylorResult(motion=motion.astype(np.int32), t_sep=t_sep, t_first_min_w1=t1,
                         t_second_min_w1=t2, n_steps=out["n_steps"], ok=out["ok"])
 

@@ -262,9 +262,11 @@ def _engine(craft, omega0, torques, *, t_end, out_dir=None, resume=True, progres
 
     torques = np.asarray(torques, dtype=np.float64)
     kw = {} if max_steps is None else {"max_steps": max_steps}
+    # The map reports neither w1 minimum: they are not located (the crossings alone
+    # are refined; the 256^2 map: 45 310 records instead of 104 407).
     r = run_sweep(craft, omega0, torques, t_end=t_end, out_dir=out_dir, resume=resume,
                   progress=progress, dtype=dtype, tol=tol, settings=settings, lanes=lanes,
-                  **kw)
+                  minima_times=False, **kw)
     return dict(motion=np.asarray(r.motion), t_sep=np.asarray(r.t_sep),
                 n_steps=np.asarray(r.n_steps), ok=np.asarray(r.ok),
                 compile_s=float(r.compile_s), elapsed_s=float(r.elapsed_s))
