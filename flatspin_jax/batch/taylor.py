@@ -743,23 +743,15 @@ def _lanes_program(m1c, m2c, m3c, w0, k, t_end, tp, n_live, kw):
 # -- event location inside a saved step ----------------------------------------------------
 
 
-def _coefficient_table(w1, w2, w3, m, k, order):
-    """Coefficients as one (3, p+1, N) array."""
-    a, b, c = _coefficients(w1, w2, w3, m, k, order)
-    return jnp.stack([jnp.stack(a), jnp.stack(b), jnp.stack(c)])
-
-
-def _poly(X, tau):
-    """Values and tau-derivatives of the three series at tau: (3, N) each."""
-    p = X[:, -1]
-    dp = jnp.zeros_like(p)
-    for n in range(X.shape[1] - 2, -1, -1):
+def _value_and_rate(coef, tau):
+    """A series and its tau-derivative at tau (Horner on the coefficient list)."""
+    p, dp = coef[-1], jnp.zeros_like(tau)
+    for cn in coef[-2::-1]:
         dp = dp * tau + p
-        p = p * tau + X[:, n]
+        p = p * tau + cn
     return p, dp
 
 
-@partial(jax.jit, static_argnames=("order", "iters"))
 def _locate(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, *, order, iters):
     """Event time [s] in the step from state (Z, W) = (w1 + i w2, w3 + i t0): zero of
     w1' (``kind`` 0), of k1 w3^2 - k3 w1^2 (1), of w3 (2) or of w2 (3), bracketed in
@@ -768,21 +760,25 @@ def _locate(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, *, order, iters):
     k1, k2, k3 = k
     lo0 = lo_t - t0
     h = hi_t - t0
-    X = _coefficient_table(w1, w2, w3, (m1, m2, m3), k, order)
+    a, b, c = _coefficients(w1, w2, w3, (m1, m2, m3), k, order)
+    # The step's coefficients in one fused loop, and each Newton iteration in one (_fuse):
+    # XLA otherwise fused each consumer with its own copy of the coefficient chain
+    # (measured, 2 cores, blocks of 8192 records: 4.5 against 6.3 ms per block, half the
+    # compiled code, 1.2 against 2.0 s to compile).
+    n = len(a)
+    coef = _fuse(a + b + c)
+    a, b, c = coef[:n], coef[n:2 * n], coef[2 * n:]
 
     def g(tau):
-        v, d = _poly(X, tau)
-        # w1' and w1'' from the series; the sep condition and its derivative.
-        gmin = d[0]
+        (v1, d1), (v2, d2), (v3, d3) = (_value_and_rate(x, tau) for x in (a, b, c))
+        # w1'' from the series, for the w1' condition
         dd = jnp.zeros_like(tau)
-        for n in range(X.shape[1] - 1, 1, -1):
-            dd = dd * tau + n * (n - 1) * X[0, n]
-        gsep = k1 * v[2] * v[2] - k3 * v[0] * v[0]
-        dsep = 2.0 * (k1 * v[2] * d[2] - k3 * v[0] * d[0])
-        gv = jnp.where(kind == 1, gsep, jnp.where(kind == 2, v[2], jnp.where(kind == 3, v[1],
-                                                                              gmin)))
-        dv = jnp.where(kind == 1, dsep, jnp.where(kind == 2, d[2], jnp.where(kind == 3, d[1],
-                                                                              dd)))
+        for j in range(n - 1, 1, -1):
+            dd = dd * tau + j * (j - 1) * a[j]
+        gsep = k1 * v3 * v3 - k3 * v1 * v1
+        dsep = 2.0 * (k1 * v3 * d3 - k3 * v1 * d1)
+        gv = jnp.where(kind == 1, gsep, jnp.where(kind == 2, v3, jnp.where(kind == 3, v2, d1)))
+        dv = jnp.where(kind == 1, dsep, jnp.where(kind == 2, d3, jnp.where(kind == 3, d2, dd)))
         return gv, dv
 
     g0, _ = g(lo0)
@@ -800,7 +796,7 @@ def _locate(Z, W, lo_t, hi_t, m1, m2, m3, kind, k, *, order, iters):
         hi = jnp.where(same, hi, tau)
         tn = tau - gv / jnp.where(dg != 0, dg, 1.0)
         inside = (tn >= lo) & (tn <= hi)
-        return lo, hi, jnp.where(inside, tn, 0.5 * (lo + hi))
+        return tuple(_fuse([lo, hi, jnp.where(inside, tn, 0.5 * (lo + hi))]))
 
     # A fixed number of iterations: stopping a block early where its records have
     # converged was no faster (their times then frozen, so that a record's result does
