@@ -236,10 +236,14 @@ def test_compass_judges_every_point_once(monkeypatch):
             self.fast = np.ones((1, n), bool)
             self.code = np.full((1, n), FAST_RECOVERY)
 
-    def fake_judge(conditions, torques, weights, required, worst, *, among_fast=False):
+    def fake_judge(conditions, torques, weights, required, worst, *, among_fast=False,
+                   classes_only=False, pad_to=None):
         T = np.asarray(torques)
-        judged.append(T[:, :2].copy())
+        if not classes_only:  # the classes come first: every point reaches the cap here
+            judged.append((T[:, :2].copy(), pad_to))
         obj = (T[:, 0] - 1.3) ** 2 + 2.0 * (T[:, 1] + 0.7) ** 2
+        if classes_only:
+            obj = np.full_like(obj, np.inf)
         return np.ones((len(weights), len(T))), np.tile(obj, (len(weights), 1)), Ev(len(T))
 
     monkeypatch.setattr(robust, "judge", fake_judge)
@@ -248,8 +252,66 @@ def test_compass_judges_every_point_once(monkeypatch):
                            np.array([False]), step=2.0, min_step=0.05)
     assert abs(pt.x[0] - 1.3) <= 0.05 and abs(pt.x[1] + 0.7) <= 0.05
     assert pt.objective == pytest.approx((pt.x[0] - 1.3) ** 2 + 2 * (pt.x[1] + 0.7) ** 2)
-    keys = [tuple(np.round(p, 9)) for batch in judged for p in np.unique(batch, axis=0)]
+    keys = [tuple(np.round(p, 9)) for batch, _ in judged for p in batch]
     assert len(keys) == len(set(keys))
-    # batches of 3 (small rounds, padded) or of whole rounds of 8 moves
-    assert all(len(b) in (1, 3) or len(b) % 8 == 0 for b in judged)
-    assert any(len(b) == 3 for b in judged)
+    # run as batches of 3 (small rounds) or of whole rounds of 8 moves, without copies
+    assert all(pad in (None, 3) or pad % 8 == 0 for _, pad in judged[1:])
+    assert any(pad == 3 for _, pad in judged)
+
+
+def test_lazy_judging_makes_the_choices_of_full_judging(paper_craft, monkeypatch):
+    # The robust search classifies every candidate first and computes the residual only
+    # where the capped fraction can match the best; judging every candidate in full
+    # (classes_only ignored) must give the same answer, bit for bit: the classes come from
+    # the same program and steps (batch.taylor.residual_batch).
+    from flatspin_jax.design import robust
+    from flatspin_jax.design.monte_carlo import MonteCarloSpec, monte_carlo_samples
+
+    th = fs.Thruster((0.0, 0.0, 0.8), 20.0, (-1.0, -1.0, 0.0), cone_half_angle_deg=30.0)
+    s = monte_carlo_samples(paper_craft, MonteCarloSpec(n=16, seed=7))
+    lazy = robust.robust_thruster(paper_craft, W0, th, s, (-5.8, 0.0), t_end=200.0)
+    real = robust.judge
+    calls = {"classes": 0, "full": 0}
+
+    def full_judge(*args, classes_only=False, **kw):
+        calls["classes" if classes_only else "full"] += 1
+        return real(*args, **kw)  # always the full judgement
+
+    monkeypatch.setattr(robust, "judge", full_judge)
+    full = robust.robust_thruster(paper_craft, W0, th, s, (-5.8, 0.0), t_end=200.0)
+    assert calls["classes"] > 0
+    for key in ("recommended", "robust"):
+        a, b = lazy[key], full[key]
+        np.testing.assert_array_equal(a.x, b.x)
+        assert a.fraction == b.fraction and a.objective == b.objective
+        np.testing.assert_array_equal(a.dE, b.dE)
+        np.testing.assert_array_equal(a.code, b.code)
+    assert lazy["best_fraction"] == full["best_fraction"]
+
+
+def test_classes_only_gives_the_full_runs_classes(paper_craft):
+    # grid_evaluation(classes_only=True) stops the lanes at their crossings: the same
+    # classes, t_sep and second w1 minima as the full evaluation, bit for bit, with the
+    # residual NaN; pad_to changes the compiled program's batch size, not a result.
+    from flatspin_jax.batch.grid import grid_evaluation
+    from flatspin_jax.design.monte_carlo import MonteCarloSpec, monte_carlo_samples
+
+    s = monte_carlo_samples(paper_craft, MonteCarloSpec(n=24, seed=3))
+    a = np.radians(np.linspace(-75.0, -25.0, 6))
+    T = 16.0 * np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
+    args = (s.inertia[:, None, :], s.omega0[:, None, :], T[None])
+    full = grid_evaluation(*args, t_end=200.0)
+    cls = grid_evaluation(*args, t_end=200.0, classes_only=True)
+    padded = grid_evaluation(*args, t_end=200.0, pad_to=2000)
+    assert len(set(full.code.ravel().tolist())) >= 2  # fast and slow both present
+    np.testing.assert_array_equal(cls.code, full.code)
+    np.testing.assert_array_equal(cls.t_sep, full.t_sep)
+    np.testing.assert_array_equal(cls.t_second_min_w1, full.t_second_min_w1)
+    assert np.isnan(cls.dE_max_final).all() and not cls.converged.any()
+    assert (cls.n_steps <= full.n_steps).all() and cls.n_steps.sum() < full.n_steps.sum() / 3
+    for f in ("code", "t_sep", "dE_max_final", "t_w3_zero", "n_steps"):
+        np.testing.assert_array_equal(getattr(padded, f), getattr(full, f))
+    with pytest.raises(ValueError, match="pad_to"):
+        grid_evaluation(*args, t_end=200.0, pad_to=10)
+    with pytest.raises(ValueError, match="classes_only"):
+        grid_evaluation(*args, t_end=200.0, classes_only=1)

@@ -606,6 +606,13 @@ def _run_lanes(m1c, m2c, m3c, w0, k, t_end, tp=None, n_live=None, *, order, tol,
         # the harvest reads its estimate and decides (module docstring).
         new["act"] = (act & ~(samp & (new["ni"] >= tail_sums.N_SAMPLES))
                       & (new["n_steps"] < max_steps))
+        # Classes only (residual_batch): a lane stops at its crossing's step, where its
+        # class is decided (the minima are counted up to it), marked finished (ni past the
+        # window, as the horizon rule marks it); its steps up to there are those of the
+        # full run, so the class and t_sep are too.
+        cls_done = act & new["found"] & (tp["classes_only"] > 0)
+        new["act"] = new["act"] & ~cls_done
+        new["ni"] = jnp.where(cls_done, tail_sums.N_SAMPLES + 1, new["ni"])
         new["Z"] = jnp.where(act, lax.complex(n1, n2), st["Z"])
         new["W"] = jnp.where(act, lax.complex(n3, t_new), st["W"])
         changed = [key for key in new if key not in const]
@@ -915,7 +922,7 @@ _SAMPLES_PER_STEP = 3
 _FIRST_PASS_HORIZONS = 4
 
 #: Scalar options of the tail, in the order the lanes receive them (:func:`_run_lanes`).
-_TAIL_OPTIONS = ("t_cap", "cross_by", "rtol", "atol", "t_s_atol")
+_TAIL_OPTIONS = ("t_cap", "cross_by", "rtol", "atol", "t_s_atol", "classes_only")
 
 
 class TaylorResidual(eqx.Module):
@@ -976,6 +983,8 @@ def residual_batch(
     max_steps: int = 4 * DEFAULT_MAX_STEPS,
     schedule="auto",
     devices=None,
+    classes_only: bool = False,
+    pad_to: int | None = None,
 ) -> TaylorResidual:
     """dE_max(inf), t_s (with their error bounds), t(w3 = 0), t(w2 = 0) and the class of
     the recoveries from ``omega0`` [rad/s] under each constant body-fixed torque
@@ -1007,9 +1016,15 @@ def residual_batch(
     128^2 maps: within the noise of "auto", +-20 %). float64 is the validated path;
     ``dtype=jnp.float32`` runs (tol 1e-6), but the window sums then carry rounding errors
     that the bounds do not cover (measured: 1e-5 relative in dE_max(inf) at 200 s, 0.6 %
-    for 001 Table 2 row 65 at 800 s). Returns a :class:`TaylorResidual` of numpy arrays;
-    compilation happens on the first call for each size bucket of N per device
-    (:func:`_bucket`) and options.
+    for 001 Table 2 row 65 at 800 s). ``classes_only=True`` stops each lane at its
+    crossing's step: the same class, t_sep and ``t_second_min_w1`` as the full run (the
+    same program and steps up to there) at a fraction of the cost, for a caller that
+    needs no residual; every other event and tail field is then NaN and ``converged``
+    False. ``pad_to`` (at least N): the size bucket and lanes of a batch of that many
+    cases, of which only the N given run, so that a caller whose batches vary in size
+    shares one compiled program without computing padding. Returns a
+    :class:`TaylorResidual` of numpy arrays; compilation happens on the first call for
+    each size bucket of N per device (:func:`_bucket`) and options.
     """
     t_end, t_cap = float(t_end), float(t_cap)
     if not (math.isfinite(t_end) and t_end > 0):
@@ -1024,21 +1039,26 @@ def residual_batch(
         raise ValueError(f"crossing_by must lie in [t_end, t_cap] = [{t_end}, {t_cap}] s, "
                          f"got crossing_by={crossing_by}")
     check_tolerances(rtol, atol, t_s_atol)
+    if not isinstance(classes_only, (bool, np.bool_)):
+        raise ValueError(f"classes_only must be True or False, got {classes_only!r}")
+    if pad_to is not None and (isinstance(pad_to, bool)
+                               or not isinstance(pad_to, (int, np.integer)) or pad_to < 1):
+        raise ValueError(f"pad_to must be None or a positive int, got {pad_to!r}")
     opts = dict(t_cap=t_cap, cross_by=cross_by, rtol=float(rtol), atol=float(atol),
-                t_s_atol=float(t_s_atol))
-    def run(craft_, omega0_, torques_, t_cap_, schedule_, lanes_):
+                t_s_atol=float(t_s_atol), classes_only=float(bool(classes_only)))
+    def run(craft_, omega0_, torques_, t_cap_, schedule_, lanes_, pad_to_=None):
         return _run_batch(craft_, omega0_, torques_, t_end=t_end, tol=tol, order=order,
                           dtype=dtype, lanes=lanes_, refill_every=refill_every,
                           max_iters=max_iters, max_steps=max_steps, schedule=schedule_,
                           devices=devices, tail={key: (t_cap_ if key == "t_cap" else opts[key])
-                                                 for key in _TAIL_OPTIONS})
+                                                 for key in _TAIL_OPTIONS}, pad_to=pad_to_)
 
     # Two passes (module docstring, "The tail"): every case to the horizon t_first, then
     # the few that the rule would carry further, from t = 0 to t_cap on lanes of their own.
     # A lane's arithmetic does not depend on the others, so the results are those of one
     # pass; only the lock-step schedule changes.
     t_first = min(t_cap, _FIRST_PASS_HORIZONS * t_end)
-    out, ctx = run(craft, omega0, torques, t_first, schedule, lanes)
+    out, ctx = run(craft, omega0, torques, t_first, schedule, lanes, pad_to)
     if t_first < t_cap:
         go_on = (out["ok"] & (out["Tu"] == t_first) & ~out["conv"]
                  & (out["found"] | (t_first < cross_by)))
@@ -1059,9 +1079,12 @@ def residual_batch(
     found, n_min, f3, f4 = out["found"], out["n_min"], out["f3"], out["f4"]
     nan = np.asarray(np.nan, npdt)
     # Every event record is refined (kinds of _locate: 0 w1 minimum, 1 crossing, 2 w3,
-    # 3 w2); the minima are counted up to the crossing's step only.
-    jobs = (("rs", found, 1), ("r2", n_min >= 2, 0), ("r1", n_min >= 1, 0), ("r3", f3, 2),
-            ("r4", f4, 3))
+    # 3 w2); the minima are counted up to the crossing's step only. Classes only: the
+    # crossing and the second minimum (the rule reads it), nothing after the crossing.
+    none = np.zeros(n, bool)
+    jobs = (("rs", found, 1), ("r2", n_min >= 2, 0),
+            ("r1", none if classes_only else n_min >= 1, 0),
+            ("r3", none if classes_only else f3, 2), ("r4", none if classes_only else f4, 3))
     times = {}
     idx_all, kinds, cols = [], [], {f: [] for f in "ZWLH"}
     for tag, sel, kind in jobs:
@@ -1085,7 +1108,7 @@ def residual_batch(
     t2 = np.where(found & (t2 > t_sep), nan, t2)
     # w2 = 0 after t_w3 inside the w3 step itself: that step, cut at t_w3 (as the diffrax
     # path cuts it, events.find_event after_time), is searched first.
-    idx3 = np.nonzero(f3)[0]
+    idx3 = np.nonzero(f3 & ~classes_only)[0]
     if idx3.size:
         hit, lo, hi = _zero_after(out["r3Z"][idx3], out["r3W"][idx3], t3[idx3],
                                   out["r3T"][idx3], m[idx3].astype(np.float64),
@@ -1098,6 +1121,10 @@ def residual_batch(
     t4 = np.where(np.isfinite(t3), t4, nan)
     ok = out["ok"]
     motion = np.asarray(motion_code_of(found, t_sep, t2, ok | found))
+    if classes_only:  # no tail was read (a lane stopped at its crossing)
+        for key in ("ts", "dE", "bdE", "bts", "Tu"):
+            out[key] = np.full(n, nan)
+        out["conv"] = np.zeros(n, bool)
     return TaylorResidual(
         motion=motion.astype(np.int32), t_sep=t_sep, t_first_min_w1=t1, t_second_min_w1=t2,
         t_w3_zero=t3, t_w2_zero=t4, t_s=out["ts"], dE_max_final=out["dE"],
@@ -1142,16 +1169,20 @@ def _zero_after(Z, W, t_a, t_b, m, k, order):
 
 
 def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refill_every,
-               max_iters, max_steps, schedule, devices, tail=None):
+               max_iters, max_steps, schedule, devices, tail=None, pad_to=None):
     """Validate, mirror, queue and run a batch on the lock-step lanes (:func:`_run_lanes`).
 
     ``tail``: None (classification) or the tail's scalar options (t_cap, cross_by, rtol,
-    atol, t_s_atol). Returns (out, ctx): the lanes' per-case arrays (numpy, input order)
-    and what the event location needs (m, k or per-case kc, order, double, devices, n)."""
+    atol, t_s_atol, classes_only). ``pad_to``: queue and lanes as for a batch of that many
+    cases (at least N; only the N run). Returns (out, ctx): the lanes' per-case arrays
+    (numpy, input order) and what the event location needs (m, k or per-case kc, order,
+    double, devices, n)."""
     torques = np.asarray(torques, dtype=np.float64)
     if torques.ndim != 2 or torques.shape[1] != 3:
         raise ValueError(f"torques must have shape (N, 3), got {torques.shape}")
     inertia, w0_np, n = batch_inputs(craft, omega0, torques)
+    if pad_to is not None and pad_to < n:
+        raise ValueError(f"pad_to must be at least the batch's {n} cases, got {pad_to}")
     _check_finite("torques", torques)
     _check_finite("omega0", w0_np)
     _check_finite("craft inertia (A, B, C)", inertia)
@@ -1192,7 +1223,7 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
         devices = devs[:1] if devs[0].platform == "cpu" else devs
     devices = list(devices)
     nd = len(devices)
-    per = -(-n // nd)
+    per = -(-max(n, pad_to or 0) // nd)
     # The queue of each device is padded to a size bucket and only its first cases run
     # (``n_live``), so one compilation serves every batch size of a bucket; the lanes
     # follow from the bucket, so they are the same for all sizes in it.

@@ -243,7 +243,8 @@ class RobustPoint(NamedTuple):
     code: np.ndarray
 
 
-def judge(conditions, torques, weights, required, worst, *, among_fast=False):
+def judge(conditions, torques, weights, required, worst, *, among_fast=False,
+          classes_only=False, pad_to=None):
     """Score the torques [N m], (N, 3) shared by every condition or (c, N, 3) per
     condition, under ``conditions`` = (inertia (c, 3) [kg m^2], omega0 (c, 3) [rad/s],
     t_end [s]) for K searches at once: ``weights`` (K, c), ``required`` (K, c) bool,
@@ -251,11 +252,15 @@ def judge(conditions, torques, weights, required, worst, *, among_fast=False):
     them does not recover), or with ``among_fast`` over those of them that recover fast
     (inf where none does). Returns (fraction (K, N), objective (K, N), the
     :class:`~flatspin_jax.batch.grid.GridEvaluation` (c, N)); one call of the Taylor
-    engine (all conditions x torques in one batch)."""
+    engine (all conditions x torques in one batch). ``classes_only``: the fractions alone
+    (the lanes stop at their crossings, grid_evaluation), the objective inf. ``pad_to``:
+    the engine runs as for that many torques (its compiled program for that batch size;
+    only the real ones are computed)."""
     inertia, omega0, t_end = conditions
     T = np.asarray(torques, float)
     ev = grid_evaluation(inertia[:, None, :], omega0[:, None, :], T if T.ndim == 3 else T[None],
-                         t_end=t_end)
+                         t_end=t_end, classes_only=classes_only,
+                         pad_to=None if pad_to is None else len(inertia) * int(pad_to))
     dE, fast = ev.dE_max_final, ev.fast
     w = np.asarray(weights, float)[:, :, None]
     req = np.asarray(required, bool)[:, :, None]
@@ -267,14 +272,16 @@ def judge(conditions, torques, weights, required, worst, *, among_fast=False):
     mean = np.sum(w * dEw, axis=1) / np.maximum(np.sum(w, axis=1), 1e-300)
     mx = np.max(np.where(w > 0, dEw, -np.inf), axis=1)
     obj = np.where(np.asarray(worst, bool)[:, None], mx, mean)
+    if classes_only:
+        obj = np.full_like(obj, np.inf)
     return frac, np.where(finite, obj, np.inf), ev
 
 
 #: A compass round with at most this many new points is judged as a batch of this many
-#: (the rest padded): x 256 Monte-Carlo samples that stays in the engine's smallest size
-#: bucket (batch/taylor.py), which the job's other grids have compiled already; a larger
-#: round is padded to a multiple of the compass's moves (one more bucket, shared by every
-#: full round).
+#: would be (``pad_to``: only the real ones run): x 256 Monte-Carlo samples that stays in
+#: the engine's smallest size bucket (batch/taylor.py), which the job's other grids have
+#: compiled already; a larger round as a multiple of the compass's moves (one more bucket,
+#: shared by every full round).
 _COMPASS_SMALL_BATCH = 3
 
 
@@ -303,8 +310,12 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
     Candidates are compared by :func:`~.monte_carlo.robustness_keys`: a fraction of at
     least ``fraction_cap`` (K,) (default 1) counts as that cap, so every candidate that
     reaches it is ranked by its objective alone.
-    The candidates of all searches that no round has judged before are judged in one engine
-    batch per round (:func:`judge`); a point judged before keeps its judgement.
+    The candidates of all searches that no round has judged before are classified in one
+    engine batch per round (:func:`judge` ``classes_only``), and those whose capped fraction
+    can match their search's best, the only possible improvements, get their objective in
+    a second batch (the choices are those of judging every candidate in full: measured on
+    the design job's robust search, half the engine time); a point judged before keeps its
+    judgement.
     ``torque_of(xs (N, p))`` gives the torques [N m], (N, 3) or (c, N, 3) per condition
     (as :func:`judge` takes them), and ``project(xs) -> xs`` (the feasible set: a box, a
     cone) acts on numpy rows.
@@ -336,6 +347,14 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
     # cases of its batch, so a judged point is not solved again.
     seen = [{_point_key(x[j]): pts[j]} for j in range(k)]
     h = np.full(k, float(step))
+
+    def judge_batch(xs, rows, classes_only):  # one engine batch (_COMPASS_SMALL_BATCH)
+        n, d = len(xs), len(dirs)
+        size = _COMPASS_SMALL_BATCH if n <= _COMPASS_SMALL_BATCH else -(-n // d) * d
+        return judge(conditions, torque_of(np.asarray(xs)), weights[rows], required[rows],
+                     worst[rows], among_fast=among_fast, classes_only=classes_only,
+                     pad_to=size)
+
     while np.any(h >= min_step):
         active = np.flatnonzero(h >= min_step)
         cand = {j: project(x[j] + h[j] * dirs) for j in active}
@@ -347,15 +366,27 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
                     todo.append(c)
                     owner.append(r)
         if todo:
-            n, d = len(todo), len(dirs)
-            size = _COMPASS_SMALL_BATCH if n <= _COMPASS_SMALL_BATCH else -(-n // d) * d
-            pts_x = np.concatenate([np.asarray(todo),
-                                    np.repeat(np.asarray(todo[-1:]), size - n, axis=0)])
-            frac, obj, ev = judge(conditions, torque_of(pts_x), weights[active],
-                                  required[active], worst[active], among_fast=among_fast)
+            # First the classes of every new point (its lanes stop at their crossings, ~10x
+            # cheaper), then the objective of those whose capped fraction can match their
+            # search's best: only they can be an improvement (a point's fraction does not
+            # change and a search's best only gets better, so a point left without its
+            # objective never needs it later). The same choices as judging every point.
+            frac, obj, ev = judge_batch(todo, active, True)
+            cols = np.arange(len(todo))
+            rows = np.asarray(owner)
+            key_f = -np.minimum(frac[rows, cols], cap[active[rows]])
+            need = np.flatnonzero(key_f <= np.array([best[active[r]][0] for r in rows]) + 1e-9)
+            full = {}
+            if need.size:
+                frac2, obj2, ev2 = judge_batch([todo[i] for i in need], active, False)
+                full = {int(i): col2 for col2, i in enumerate(need)}
             for col, (c, r) in enumerate(zip(todo, owner, strict=True)):
                 j = active[r]
-                seen[j][_point_key(c)] = point(j, c, frac[r, col], obj[r, col], ev, col)
+                if col in full:
+                    q = full[col]
+                    seen[j][_point_key(c)] = point(j, c, frac2[r, q], obj2[r, q], ev2, q)
+                else:
+                    seen[j][_point_key(c)] = point(j, c, frac[r, col], obj[r, col], ev, col)
         for j in active:
             judged = [seen[j][_point_key(c)] for c in cand[j]]
             key_f, key_o = robustness_keys(np.array([q.fraction for q in judged]),
@@ -544,23 +575,33 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_ti
 
     rec = np.asarray(recommended_tilt_deg, float)
     grid = np.concatenate([rec[None], cone_grid(cone, n_grid)])
-    # The grid in batches of a compass round's tilts (the last padded with copies):
-    # every engine batch of the search then falls in one size bucket, one compilation
-    # (a grid of 31 tilts in one batch compiled a bucket of its own: 3-5 s on 2 cores).
+    # The grid in batches run as a compass round's tilts (``pad_to``): every engine batch
+    # of the search then falls in one size bucket, one compilation (a grid of 31 tilts in
+    # one batch compiled a bucket of its own: 3-5 s on 2 cores).
     per = len(_compass_directions(2))
-    padded = np.concatenate([grid, np.repeat(grid[-1:], -len(grid) % per, axis=0)])
-    parts = [judge(cond, torque_of(padded[i:i + per]), weights, required, worst,
-                   among_fast=True) for i in range(0, len(padded), per)]
-    frac, obj = (np.concatenate([q[j] for q in parts], axis=1)[:, :len(grid)] for j in (0, 1))
-    g = parts[0][2]
-    rec_pt = RobustPoint(x=rec, fraction=float(frac[0, 0]), objective=float(obj[0, 0]),
-                         dE=g.dE_max_final[:, 0], fast=g.fast[:, 0], code=g.code[:, 0])
-    best_frac = float(np.max(frac[0]))
+
+    def judged(tilts, classes_only):  # in engine batches as for ``per`` tilts
+        parts = [judge(cond, torque_of(tilts[i:i + per]), weights, required, worst,
+                       among_fast=True, classes_only=classes_only, pad_to=per)
+                 for i in range(0, len(tilts), per)]
+        fr, ob = (np.concatenate([q[j] for q in parts], axis=1)[0] for j in (0, 1))
+        return fr, ob, parts[0][2]
+
+    # The classes of the whole grid first (the lanes stop at their crossings), then the
+    # objective of the tilts that reach the cap (only they can be the start; the
+    # recommended tilt's too, for its report): the start of judging every tilt in full.
+    frac, _, _ = judged(grid, True)
+    best_frac = float(np.max(frac))
     cap = best_frac - p_tol
+    obj = np.full(len(grid), np.inf)
+    need = np.flatnonzero((frac >= cap - 1e-9) | (np.arange(len(grid)) == 0))
+    frac_n, obj[need], g = judged(grid[need], False)
+    rec_pt = RobustPoint(x=rec, fraction=float(frac_n[0]), objective=float(obj[0]),
+                         dE=g.dE_max_final[:, 0], fast=g.fast[:, 0], code=g.code[:, 0])
     if best_frac <= 0:
         return {"recommended": rec_pt, "robust": None, "best_fraction": best_frac,
                 "fraction_cap": cap, "nominal": None}
-    key_f, key_o = robustness_keys(frac[0], obj[0], cap)
+    key_f, key_o = robustness_keys(frac, obj, cap)
     # lexsort is stable: grid[0], the recommended tilt, wins ties
     start = grid[int(np.lexsort((key_o, key_f))[0])]
     (pt,) = robust_compass(cond, torque_of, project, start[None], weights, required, worst,
