@@ -170,11 +170,11 @@ def fast_intervals(craft, omega0, magnitude, *, lo_deg=0.0, hi_deg=90.0, n=91, t
         fast = np.asarray(evaluation.fast)
     else:
         fast = polar_metrics(as_inertia(craft), np.asarray(omega0, float), magnitude, -grid,
-                             t_end=t_end)[2] == FAST_RECOVERY
+                             t_end=t_end, classes_only=True)[2] == FAST_RECOVERY
     return [(float(grid[a]), float(grid[b])) for a, b in runs(fast)]
 
 
-def polar_metrics(inertia, omega0, magnitude, alpha_deg, *, t_end=200.0):
+def polar_metrics(inertia, omega0, magnitude, alpha_deg, *, t_end=200.0, classes_only=False):
     """dE_max(inf) [N m], t_sep [s] and motion code of a batch of recoveries.
 
     Each argument broadcasts to a common batch: ``inertia`` (..., 3) [kg m^2] (A, B, C),
@@ -183,8 +183,11 @@ def polar_metrics(inertia, omega0, magnitude, alpha_deg, *, t_end=200.0):
     shape (NaN where there is no crossing), from the Taylor engine at the fixed horizon
     ``t_end`` [s] (:func:`~flatspin_jax.batch.grid.grid_evaluation`: the evaluator's
     numbers, ~10x faster; the Adam loss stays on the differentiable diffrax solve).
+    ``classes_only``: the motion codes (and t_sep) alone, the lanes stopped at their
+    crossings (grid_evaluation): dE_max(inf) NaN.
     """
-    ev = grid_evaluation(inertia, omega0, polar_torques(magnitude, alpha_deg), t_end=t_end)
+    ev = grid_evaluation(inertia, omega0, polar_torques(magnitude, alpha_deg), t_end=t_end,
+                         classes_only=classes_only)
     return ev.dE_max_final, ev.t_sep, ev.code
 
 
@@ -333,8 +336,8 @@ def polar_optima(craft, omega0, magnitudes, *, objectives=(0, 1), n_alpha: int =
                           tol=tol_deg)
     data = polar_data(inertia, w0n, t_end)
 
-    def metrics(mag, alpha):
-        return polar_metrics(inertia, w0n, mag, alpha, t_end=t_end)
+    def metrics(mag, alpha, classes_only=False):
+        return polar_metrics(inertia, w0n, mag, alpha, t_end=t_end, classes_only=classes_only)
 
     if pad_lanes:
         # The number of lanes is known: the Adam step compiles in the background while
@@ -351,7 +354,9 @@ def polar_optima(craft, omega0, magnitudes, *, objectives=(0, 1), n_alpha: int =
     # 1. classification grid, all magnitudes at once; fast intervals with refined ends.
     g_dE, g_t, g_code = metrics(mags[:, None], grid[None, :])
     fast = g_code == FAST_RECOVERY
-    boxes = fast_boxes(grid, fast, lambda rows, pts: metrics(mags[rows], pts)[2] == FAST_RECOVERY,
+    # The bisection of the interval ends needs the classes alone (classes_only).
+    boxes = fast_boxes(grid, fast,
+                       lambda rows, pts: metrics(mags[rows], pts, True)[2] == FAST_RECOVERY,
                        boundary_tol_deg)
 
     # 2. starts: grid local minima of each objective inside each fast interval. Lane data:
