@@ -136,3 +136,24 @@ def test_emitters_are_part_of_the_program(store, monkeypatch):
     with pytest.raises(ValueError, match="emitters"):
         programs.call("poly", _poly, x, y, 2, emitters="llvm")
 
+
+
+def test_kept_programs_carry_no_source_locations(store):
+    # The store strips the module's locations (XLA would copy them into the compiled
+    # program as metadata, about half of its HLO): the file's module has none left, and
+    # the program's numbers are those of the jitted function, bit for bit.
+    from jax import export
+
+    x, y = np.arange(4.0), np.linspace(0.0, 1.0, 4)
+    out = programs.call("poly", _poly, x, y, 3)
+    (path,) = store.iterdir()
+    import pickle
+
+    data, _ = pickle.loads(path.read_bytes())
+    text = export.deserialize(bytearray(data)).mlir_module()
+    assert 'loc("' not in text and "test_programs.py" not in text  # no named location
+    assert "loc(unknown)" in text
+    plain = jax.jit(_poly, static_argnums=2)(x, y, 3)
+    assert jax.tree.structure(out) == jax.tree.structure(plain)
+    for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(plain), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
