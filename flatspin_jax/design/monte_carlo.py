@@ -5,7 +5,7 @@ inertias are known to a few per cent, the spin nutates by an unknown amount at a
 phase, the thrust differs from its rating and the nozzle is misaligned. This module
 samples all four (:func:`monte_carlo_samples`) and judges a direction over the samples
 (:func:`monte_carlo`) with the Taylor batch engine's converged residuals
-(:func:`flatspin_jax.batch.tail.residual_batch`), so that 10^4 samples take seconds:
+(:func:`flatspin_jax.batch.taylor.residual_batch`), so that 10^4 samples take seconds:
 
 * ``p_fast`` - the fraction of samples with a fast recovery (classify.py), with its
   Wilson score interval (:func:`wilson_interval`; 95 % by default);
