@@ -17,8 +17,8 @@ Steps (each reported, each with its figure or table):
 5. the largest normalised sensitivities (sensitivity.py);
 6. the Pareto front |T| vs dE_max(inf) and t_sep (design.pareto) with this thruster marked.
 
-Steps 2, 3 (its burn) and 4 run in order; the least-propellant direction, the landscape
-and step 6, which do not need the recommended direction, and then their figures, step 5
+Steps 2, 3 (its burn), 5 and 4 run in order; the least-propellant direction, the
+landscape and step 6, which do not need the recommended direction, and then their figures
 and the Monte-Carlo of the recommended direction run in a second thread beside them (on a
 cold cache the two compile side by side; the numbers are those of a run in sequence; the
 two threads draw their figures one at a time). Figures go to the output folder;
@@ -219,8 +219,8 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
 
     # The least-propellant search, the landscape and the Pareto front do not depend on
     # the recommended direction: they run in a second thread beside the main line of
-    # steps 2-4, followed there by the sensitivities and the recommended direction's
-    # Monte-Carlo once the main line has the direction (XLA compiles and runs outside
+    # steps 2-5, followed there by the recommended direction's Monte-Carlo once the main
+    # line has the direction (XLA compiles and runs outside
     # Python's lock, so the two threads compile and compute side by side; one thread
     # compiles a program both need: flatspin_jax/programs.py). Each step's numbers are
     # those of a run in sequence; only the progress lines interleave.
@@ -230,9 +230,9 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     answer = Future()
     side = pool.submit(_side_steps, craft, omega0, thruster, cfg, log, answer, out_dir)
     try:
-        _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max,
-                    answer, lambda: side.result()[4])
-        lean, land_png, pf, table, _, pareto_png = side.result()
+        table = _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures,
+                            nu_max, answer, lambda: side.result()[3])
+        lean, land_png, pf, _, pareto_png = side.result()
     finally:
         if not answer.done():  # the main line failed before its answer: release the side
             answer.set_exception(RuntimeError("no recommended direction"))
@@ -261,20 +261,15 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
     direction, the least-propellant direction (design.burn), the objective landscape
     over the cone (design.thruster) and the Pareto front (design.pareto; None without
     it), then, once the future ``answer`` has the recommended tilt and its report entry,
-    their figures (landscape.png, pareto.png), step 5 (the sensitivities,
-    sensitivity.py) and the Monte-Carlo of the recommended direction (:func:`_mc_judge`;
-    None without it). Returns (lean, landscape figure path, Pareto front, sensitivity
-    table, Monte-Carlo, Pareto figure path or None). Their own progress lines are left
+    their figures (landscape.png, pareto.png) and the Monte-Carlo of the recommended
+    direction (:func:`_mc_judge`; None without it). Returns (lean, landscape figure path,
+    Pareto front, Monte-Carlo, Pareto figure path or None). Their own progress lines are left
     out (they would interleave with the main line's)."""
     import matplotlib.pyplot as plt
 
     from ..design.burn import burn_search
-    from ..design.sensitivity import thruster_sensitivity_table
     from ..design.thruster import cone_landscape
-    from ..physics.units import rpm_to_rad_s
     from . import plots
-
-    spin = rpm_to_rad_s(abs(cfg.spin_rpm))  # Omega0 of the sensitivities [rad/s]
 
     def abandoned():  # the main line failed: its error is the job's, stop here
         return answer.done() and answer.exception() is not None
@@ -312,32 +307,32 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
                                                   "dE_max_final": rec["dE_max_final"],
                                                   "t_sep": rec["events"]["t_sep"]},
                                         path=pareto_png))
-    log("(alongside) sensitivities at the recommended direction (forward-mode Jacobian) ...")
-    table = thruster_sensitivity_table(craft, spin, thruster,
-                                       np.radians(np.asarray(recommended, dtype=float)),
-                                       t_end=cfg.t_end_s)
     mc = None
     if cfg.mc_samples:
         log(f"(alongside) Monte-Carlo of the recommended direction ({cfg.mc_samples} "
             "samples) ...")
         mc = _mc_judge(craft, thruster, recommended, cfg)
     log("(alongside) done")
-    return lean, land_png, pf, table, mc, pareto_png
+    return lean, land_png, pf, mc, pareto_png
 
 
 def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max, answer,
                 recommended_mc):
-    """Steps 2-4 of the module docstring, in order: the recommended direction (its tilt
+    """Steps 2-5 of the module docstring, in order: the recommended direction (its tilt
     [deg] and report entry also to the future ``answer``), its burn and trajectory figure,
-    robustness (into ``report``; ``recommended_mc()`` waits for the side thread's
-    Monte-Carlo of the recommended direction)."""
+    the sensitivities there (returned: the table of sensitivity.py), robustness (into
+    ``report``; ``recommended_mc()`` waits for the side thread's Monte-Carlo of the
+    recommended direction). The sensitivities run here rather than beside: the side
+    thread's steps take ~1 s longer than these (measured, warm)."""
     import jax
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
     from ..design.burn import burn_trajectory, evaluate_burns
+    from ..design.sensitivity import thruster_sensitivity_table
     from ..design.thruster import thruster_search
     from ..physics.body import coast_nutation_angle, delta_E_max
+    from ..physics.units import rpm_to_rad_s
     from . import plots
 
     progress = log.progress
@@ -392,8 +387,15 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
                                                path=os.path.join(out_dir, "trajectory.png")))
     figures["trajectory"] = os.path.join(out_dir, "trajectory.png")
 
+    # 5. the sensitivities at the recommended direction (Omega0 = the flat spin's rate).
+    log("sensitivities at the recommended direction (forward-mode Jacobian) ...")
+    table = thruster_sensitivity_table(craft, rpm_to_rad_s(abs(cfg.spin_rpm)), thruster,
+                                       np.radians(np.asarray(best.tilt_deg, dtype=float)),
+                                       t_end=cfg.t_end_s)
+
     # 4. robustness.
     report["robust"] = _robustness(craft, omega0, thruster, best, cfg, log, recommended_mc)
+    return table
 
 
 def _mc_samples(craft, cfg, n, seed):
