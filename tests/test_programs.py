@@ -2,6 +2,8 @@
 equinox.filter_jit, one file per program, a damaged file exported again, and no file where
 the key could not tell two programs apart; the CLI's simulate through it."""
 
+import pickle
+
 import jax
 import numpy as np
 import pytest
@@ -137,7 +139,6 @@ def test_emitters_are_part_of_the_program(store, monkeypatch):
         programs.call("poly", _poly, x, y, 2, emitters="llvm")
 
 
-
 def test_kept_programs_carry_no_source_locations(store):
     # The store strips the module's locations (XLA would copy them into the compiled
     # program as metadata, about half of its HLO): the file's module has none left, and
@@ -147,8 +148,6 @@ def test_kept_programs_carry_no_source_locations(store):
     x, y = np.arange(4.0), np.linspace(0.0, 1.0, 4)
     out = programs.call("poly", _poly, x, y, 3)
     (path,) = store.iterdir()
-    import pickle
-
     data, _ = pickle.loads(path.read_bytes())
     text = export.deserialize(bytearray(data)).mlir_module()
     assert 'loc("' not in text and "test_programs.py" not in text  # no named location

@@ -292,8 +292,8 @@ def test_lazy_judging_makes_the_choices_of_full_judging(paper_craft, monkeypatch
 def test_classes_only_gives_the_full_runs_classes(paper_craft):
     # grid_evaluation(classes_only=True) stops the lanes at their crossings: the same
     # classes, t_sep and second w1 minima as the full evaluation, bit for bit, with the
-    # residual NaN; pad_to (here within the same size bucket: another bucket would compile
-    # a program of its own, ~3 s) changes no result.
+    # residual NaN; pad_to (the 2048 bucket's program and lanes instead of the 1024
+    # bucket's, computing only the 144 real cases) changes no result.
     from flatspin_jax.batch.grid import grid_evaluation
     from flatspin_jax.design.monte_carlo import MonteCarloSpec, monte_carlo_samples
 
@@ -303,7 +303,7 @@ def test_classes_only_gives_the_full_runs_classes(paper_craft):
     args = (s.inertia[:, None, :], s.omega0[:, None, :], T[None])
     full = grid_evaluation(*args, t_end=200.0)
     cls = grid_evaluation(*args, t_end=200.0, classes_only=True)
-    padded = grid_evaluation(*args, t_end=200.0, pad_to=1000)
+    padded = grid_evaluation(*args, t_end=200.0, pad_to=2000)
     assert len(set(full.code.ravel().tolist())) >= 2  # fast and slow both present
     np.testing.assert_array_equal(cls.code, full.code)
     np.testing.assert_array_equal(cls.t_sep, full.t_sep)

@@ -225,8 +225,8 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
     # compiles a program both need: flatspin_jax/programs.py). Each step's numbers are
     # those of a run in sequence; only the progress lines interleave.
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flatspin-design")
-    # The recommended answer (its tilt [deg] and report["recommended"]), for the side
-    # thread's figures and its last two steps.
+    # The recommended answer (report["recommended"], its tilt_deg [deg] among it), for the
+    # side thread's figures and its Monte-Carlo.
     answer = Future()
     side = pool.submit(_side_steps, craft, omega0, thruster, cfg, log, answer, out_dir)
     try:
@@ -260,7 +260,7 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
     """The steps run beside the main line: those that do not need the recommended
     direction, the least-propellant direction (design.burn), the objective landscape
     over the cone (design.thruster) and the Pareto front (design.pareto; None without
-    it), then, once the future ``answer`` has the recommended tilt and its report entry,
+    it), then, once the future ``answer`` has the recommended direction's report entry,
     their figures (landscape.png, pareto.png) and the Monte-Carlo of the recommended
     direction (:func:`_mc_judge`; None without it). Returns (lean, landscape figure path,
     Pareto front, Monte-Carlo, Pareto figure path or None). Their own progress lines are left
@@ -292,7 +292,7 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
         # paper craft the front is the same as with three (every dE_max(inf), t_sep and
         # alpha equal to the printed 5 digits, measured) at a third of the Adam lanes.
         pf = pareto_front(craft, omega0, t_end=cfg.t_end_s, progress=False, max_starts=1)
-    recommended, rec = answer.result()
+    rec = answer.result()
     # The figures are drawn here, beside the main line's robust search (XLA, outside
     # Python's lock), rather than after it.
     land_png = os.path.join(out_dir, "landscape.png")
@@ -311,16 +311,16 @@ def _side_steps(craft, omega0, thruster, cfg, log, answer, out_dir):
     if cfg.mc_samples:
         log(f"(alongside) Monte-Carlo of the recommended direction ({cfg.mc_samples} "
             "samples) ...")
-        mc = _mc_judge(craft, thruster, recommended, cfg)
+        mc = _mc_judge(craft, thruster, rec["tilt_deg"], cfg)
     log("(alongside) done")
     return lean, land_png, pf, mc, pareto_png
 
 
 def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_max, answer,
                 recommended_mc):
-    """Steps 2-5 of the module docstring, in order: the recommended direction (its tilt
-    [deg] and report entry also to the future ``answer``), its burn and trajectory figure,
-    the sensitivities there (returned: the table of sensitivity.py), robustness (into
+    """Steps 2-5 of the module docstring, in order: the recommended direction (its report
+    entry, with its tilt [deg], also set on the future ``answer``), its burn and trajectory
+    figure, the sensitivities there (returned: the table of sensitivity.py), robustness (into
     ``report``; ``recommended_mc()`` waits for the side thread's Monte-Carlo of the
     recommended direction). The sensitivities run here rather than beside: the side
     thread's steps take ~1 s longer than these (measured, warm)."""
@@ -356,7 +356,7 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
         "converged": bool(best.converged), "steps": int(best.steps),
     }
     report["recommended"] = rec
-    answer.set_result((tuple(best.tilt_deg), rec))
+    answer.set_result(rec)
     log(f"recommended tilt {best.tilt_deg[0]:+.2f}, {best.tilt_deg[1]:+.2f} deg: "
         f"dE_max(inf) = {rec['dE_max_final']:.4f} N m, t_sep = {rec['events']['t_sep']:.2f} s")
 
