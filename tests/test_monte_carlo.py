@@ -74,7 +74,8 @@ def test_sample_torques_scale_and_tilt(samples):
 def test_monte_carlo_matches_the_diffrax_path(samples):
     from flatspin_jax.recovery.converge import evaluate_converged
 
-    r = monte_carlo(samples, POS, FORCE, DIRECTION, t_end=200.0, t_cap=3200.0)
+    # evaluate_converged's tolerance (1e-3 relative), so that both bounds are alike
+    r = monte_carlo(samples, POS, FORCE, DIRECTION, t_end=200.0, t_cap=3200.0, rtol=1e-3)
     assert r.n == 64 and 0 < r.n_fast <= r.n_recovered <= 64
     lo, hi = r.p_fast_interval
     assert lo <= r.p_fast <= hi

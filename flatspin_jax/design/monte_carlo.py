@@ -40,7 +40,18 @@ from ..physics.units import rpm_to_rad_s
 
 __all__ = ["MonteCarloSpec", "MonteCarloSamples", "MonteCarloResult", "monte_carlo_samples",
            "sample_torques", "wilson_interval", "P_FAST_TOLERANCE", "robustness_keys",
-           "monte_carlo"]
+           "monte_carlo", "MC_RTOL"]
+
+#: Relative tolerance [-] of each sample's dE_max(inf) in :func:`monte_carlo` (the horizon
+#: rule of residual_batch; its absolute floor stays 1e-4 N m). 1 % per sample is below the
+#: sampling error of what the Monte-Carlo reports: over 10^4 samples the 95 % interval of
+#: the mean residual is +-1.96 sigma / 100, 1.5-2 % of the mean for the design job's
+#: spreads (sigma/mean ~ 0.8-1), and a percentile moves by more between seeds. Measured on
+#: the paper craft's two design-job directions (10^4 samples, 2 cores): no sample's
+#: dE_max(inf) moved by more than 8e-4 N m against 1e-3 (the bound is conservative), the
+#: mean and the 95th percentile equal to 4 decimals, the direction near the fast/slow
+#: border 3.0 -> 1.7 s (fewer samples carried to the 400 s horizon).
+MC_RTOL = 1e-2
 
 
 class MonteCarloSpec(NamedTuple):
@@ -216,13 +227,14 @@ class MonteCarloResult(NamedTuple):
 
 
 def monte_carlo(samples: MonteCarloSamples, position, force, direction, *,
-                t_end: float = 200.0, t_cap: float | None = None) -> MonteCarloResult:
+                t_end: float = 200.0, t_cap: float | None = None,
+                rtol: float = MC_RTOL) -> MonteCarloResult:
     """Judge the thruster at ``position`` [m] with thrust ``force`` [N] along the unit
     ``direction`` over ``samples`` (module docstring). Each sample is one lane of
     :func:`flatspin_jax.batch.taylor.residual_batch` (its craft, its state, its torque):
     the class from the crossing within ``t_end`` [s] (a sample without one is not
     recovered), dE_max(inf) by the converged horizon rule up to ``t_cap`` [s] (default
-    16 t_end)."""
+    16 t_end) to ``rtol`` relative (default :data:`MC_RTOL`) or 1e-4 N m."""
     import time
 
     import jax.numpy as jnp
@@ -236,7 +248,7 @@ def monte_carlo(samples: MonteCarloSamples, position, force, direction, *,
     batch = Spacecraft(*(jnp.asarray(samples.inertia[:, j]) for j in range(3)))
     t0 = time.perf_counter()
     res = residual_batch(batch, samples.omega0, torques, t_end=t_end, t_cap=t_cap,
-                         crossing_by=t_end)
+                         crossing_by=t_end, rtol=rtol)
     elapsed = time.perf_counter() - t0
     motion = np.asarray(res.motion)
     fast = motion == FAST_RECOVERY
