@@ -1,13 +1,18 @@
-"""Compiled programs kept on disk across processes (``jax.export``), for the commands.
+"""Compiled programs kept on disk across processes, for the commands.
 
 JAX's persistent compilation cache spares a second ``flatspin`` call the XLA compilation,
 but not the tracing of Python to a jaxpr and its lowering to StableHLO: in a warm
 ``flatspin design`` those were 14 s and 4 s of 58 s (experiments/bench_cli.py, 2 cores),
 most of them in a few large programs (the Adam steps through the diffrax solve, the
 sensitivities' Jacobian, the evaluator and the Taylor lanes). :func:`call` runs such a
-program through a file in a folder: the first process traces and lowers it once and
-writes the lowered program; later processes read it and only compile it (a persistent
-cache hit) and run it.
+program through two files in a folder: the first process traces and lowers it once
+(``jax.export``), compiles it and writes the lowered program and the compiled executable
+(``jax.experimental.serialize_executable``); later processes load the executable and run
+it, with no tracing, lowering or cache lookup (a program reached through the lowered file
+and JAX's cache spent 0.05-0.4 s per program lowering it again and hashing it; measured
+on the warm design job, 2 cores: 2.3 s of its threads' time for the eleven programs). The
+executable file is per kind of machine (:func:`_machine`); where it is missing or cannot
+be loaded, the lowered program is compiled again and the executable rewritten.
 
 By default no folder is set and :func:`call` is ``equinox.filter_jit`` of the function
 (arrays traced, every other leaf static), exactly what the library's modules did before
@@ -22,13 +27,14 @@ on: the caller's ``name`` and ``emitters`` (the XLA options it compiles with,
 of the arguments and the shapes and dtypes of their arrays, every non-array leaf (the
 static ones: described by their ``repr``, functions by module and qualified name), the
 JAX and jaxlib versions, the backend, the precision flag and a hash of this package's
-source files (an edited package never runs a stale program). Where the key cannot
+source files (an edited package never runs a stale program); the executable's name adds
+the machine's. Where the key cannot
 describe the program, :func:`call` does not store it and compiles as without a folder:
 a static function that is a closure or defined inside a function (its captured values
 are not in its name), a leaf whose ``repr`` holds a memory address; so it does for a
 function that ``jax.export`` refuses (host callbacks). Outputs whose tree structure does
 not survive pickling (equinox modules: return their fields instead) are exported and used
-in the process but not kept. A file that cannot be read is exported again; files are
+in the process but not kept. A file that cannot be read is made again; files are
 written atomically. Threads may share the folder: the first thread that needs a program
 exports and compiles it, the others wait for it (the design job runs two threads), and
 :func:`prefetch` starts a program that a caller will need later in a background thread (the
@@ -204,21 +210,28 @@ def _load(path):
         return None
 
 
-def _store(path, exp, out_tree) -> None:
-    """Write the program, unless its output tree does not survive pickling."""
+def _store(path, exp, out_tree) -> bool:
+    """Write the program, unless its output tree does not survive pickling (then False)."""
     try:
         blob = pickle.dumps((exp.serialize(), out_tree))
         if pickle.loads(blob)[1] != out_tree:
-            return
+            return False
     except Exception:  # no flatbuffers, or an output tree that cannot be pickled
-        return
+        return False
+    _write(path, blob)
+    return True
+
+
+def _write(path, blob) -> None:
+    """Write ``blob`` to ``path`` atomically (a concurrent reader sees all or nothing);
+    nothing in a read-only folder (the program is used, not kept)."""
     tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
         with open(tmp, "wb") as fh:
             fh.write(blob)
-        os.replace(tmp, path)  # atomic: a concurrent reader sees all or nothing
-    except OSError:  # a read-only folder: the program is used, not kept
+        os.replace(tmp, path)
+    except OSError:
         if os.path.exists(tmp):
             os.remove(tmp)
 
@@ -336,21 +349,147 @@ def _lock(path: str) -> threading.Lock:
 
 
 def _prepare(path, fun, in_tree, static, specs, emitters) -> None:
-    """Load or export the program of ``path`` into ``_LOADED`` (None: not exportable)."""
+    """Load, or export and compile, the program of ``path`` into ``_LOADED`` (None: not
+    exportable): its compiled executable from the file beside it where a machine of this
+    kind wrote one (:func:`_executable_path`), else the exported program (read from
+    ``path`` or exported and written there) compiled here and its executable written."""
     import jax
 
-    if path not in _LOADED:
-        got = _load(path) if os.path.exists(path) else None
-        if got is None:
-            try:
-                got = _export(fun, in_tree, static, specs)
-            except Exception:  # not exportable (e.g. a host callback): compiled as usual
-                _LOADED[path] = None
-            else:
-                # An output tree that does not survive pickling: used in this process only.
-                _store(path, *got)
-        if got is not None:
-            exp, out_tree = got
-            _LOADED[path] = (jax.jit(exp.call, compiler_options=EMITTERS[emitters] or None),
-                             out_tree)
+    if path in _LOADED:
+        return
+    xpath = _executable_path(path)
+    exe = _load_executable(xpath) if os.path.exists(xpath) else None
+    if exe is not None:
+        _LOADED[path] = exe
+        return
+    got = _load(path) if os.path.exists(path) else None
+    if got is None:
+        try:
+            got = _export(fun, in_tree, static, specs)
+        except Exception:  # not exportable (e.g. a host callback): compiled as usual
+            _LOADED[path] = None
+            return
+        # An output tree that does not survive pickling: used in this process only.
+        if not _store(path, *got):
+            _LOADED[path] = (jax.jit(got[0].call,
+                                     compiler_options=EMITTERS[emitters] or None), got[1])
+            return
+    exp, out_tree = got
+    _LOADED[path] = _compile(exp, out_tree, emitters, specs, xpath)
 
+
+def _compile(exp, out_tree, emitters, specs, xpath):
+    """(compiled program, output tree) of the exported ``exp``, its executable written to
+    ``xpath``. XLA:CPU cannot serialise an executable that JAX's persistent cache loaded
+    (its kernels are not kept: in a second process it fails with "NOT_FOUND: Function ...
+    not found"), so the program is compiled under a name of its own, the file's
+    (the cache key holds the module's name): only a process that compiled it would find
+    it in JAX's cache, and one that does (its executable file lost) compiles it once more
+    under another name rather than keep a copy that cannot be loaded."""
+    import jax
+
+    stem = os.path.basename(xpath)[:-len(".bin")].replace("-", "_")
+    for attempt in ("", "_again"):
+        def program(*leaves):
+            return exp.call(*leaves)
+
+        program.__name__ = program.__qualname__ = f"flatspin_{stem}{attempt}"
+        jitted = jax.jit(program, compiler_options=EMITTERS[emitters] or None)
+        hits = _cache_hits()
+        try:
+            compiled = jitted.lower(*specs).compile()
+        except Exception:  # compiled at its first call instead, as jit does
+            return jitted, out_tree
+        if _cache_hits() == hits:
+            _store_executable(xpath, compiled, out_tree)
+            break
+    return compiled, out_tree
+
+
+_HITS = threading.local()
+
+
+def _cache_hits() -> int:
+    """JAX persistent-cache hits of the calling thread so far (a listener on JAX's
+    monitoring events, registered once)."""
+    global _LISTENING
+    with _LOCKS_LOCK:
+        if not _LISTENING:
+            from jax import monitoring
+
+            def count(event, **_):
+                if event == "/jax/compilation_cache/cache_hits":
+                    _HITS.n = getattr(_HITS, "n", 0) + 1
+
+            monitoring.register_event_listener(count)
+            _LISTENING = True
+    return getattr(_HITS, "n", 0)
+
+
+_LISTENING = False
+
+
+def _machine() -> str:
+    """A hash of what a compiled executable depends on beyond the program's key: the
+    backend's platform, its version and its devices' topology, the XLA_FLAGS of the
+    environment and, on CPU, the host's instruction-set flags (XLA:CPU compiles for the
+    host it runs on, so a folder shared by different machines keeps one executable per
+    kind of machine)."""
+    global _MACHINE
+    if _MACHINE is None:
+        import platform
+
+        import jax
+
+        backend = jax.local_devices()[0].client
+        parts = [backend.platform, backend.platform_version, platform.machine(),
+                 os.environ.get("XLA_FLAGS", "")]
+        try:
+            from jaxlib import xla_client
+
+            parts.append(str(xla_client.get_topology_for_devices(
+                jax.local_devices()).fingerprint()))
+        except Exception:  # no topology fingerprint on this backend or version
+            parts.append(str([d.device_kind for d in jax.local_devices()]))
+        if backend.platform == "cpu":
+            try:
+                with open("/proc/cpuinfo") as fh:
+                    parts.append(next((line for line in fh if line.startswith("flags")), ""))
+            except OSError:
+                parts.append(platform.processor())
+        _MACHINE = hashlib.sha256("\x1f".join(parts).encode()).hexdigest()[:12]
+    return _MACHINE
+
+
+_MACHINE: str | None = None
+
+
+def _executable_path(path: str) -> str:
+    """The file of the compiled executable of the program file ``path`` on this kind of
+    machine (:func:`_machine`)."""
+    return f"{path[:-len('.bin')]}-x{_machine()}.bin"
+
+
+def _store_executable(xpath, compiled, out_tree) -> None:
+    """Write the compiled executable (``jax.experimental.serialize_executable``); nothing
+    where it cannot be serialised or written."""
+    try:
+        from jax.experimental import serialize_executable
+
+        blob = pickle.dumps((*serialize_executable.serialize(compiled), out_tree))
+    except Exception:
+        return
+    _write(xpath, blob)
+
+
+def _load_executable(xpath):
+    """(compiled executable, output tree) from its file, or None where it cannot be read
+    or loaded (then the program is compiled again and the file rewritten)."""
+    try:
+        from jax.experimental import serialize_executable
+
+        with open(xpath, "rb") as fh:
+            data, in_tree, exe_tree, out_tree = pickle.load(fh)
+        return serialize_executable.deserialize_and_load(data, in_tree, exe_tree), out_tree
+    except Exception:
+        return None

@@ -1,8 +1,13 @@
 """Programs kept on disk across processes (flatspin_jax/programs.py): the same numbers as
-equinox.filter_jit, one file per program, a damaged file exported again, and no file where
-the key could not tell two programs apart; the CLI's simulate through it."""
+equinox.filter_jit, one exported program and one executable per program, a damaged file
+made again, no file where the key could not tell two programs apart, executables that load
+in another process (also after JAX's cache served the compilation); the CLI's simulate
+through it."""
 
+import os
 import pickle
+import subprocess
+import sys
 
 import jax
 import numpy as np
@@ -26,6 +31,15 @@ def _craft_of(x):
     return Spacecraft(x[0], x[1], x[2])  # an equinox module: its tree does not pickle
 
 
+def _exported(store):
+    """The exported programs' files (not the executables beside them)."""
+    return sorted(p for p in store.iterdir() if "-x" not in p.name)
+
+
+def _executables(store):
+    return sorted(p for p in store.iterdir() if "-x" in p.name)
+
+
 @pytest.fixture
 def store(tmp_path, monkeypatch):
     monkeypatch.setattr(programs, "_LOADED", {})
@@ -37,10 +51,13 @@ def store(tmp_path, monkeypatch):
 def test_call_matches_filter_jit_and_reuses_its_file(store, monkeypatch):
     x, y = np.arange(4.0), np.linspace(0.0, 1.0, 4)
     first = programs.call("poly", _poly, x, y, 2)
-    files = sorted(p.name for p in store.iterdir())
+    files = [p.name for p in _exported(store)]
     assert len(files) == 1 and files[0].startswith("program-poly-")
+    (exe,) = _executables(store)
+    assert exe.name.startswith(files[0][:-len(".bin")] + "-x")
     monkeypatch.setattr(programs, "_LOADED", {})  # as a new process: from the file
     second = programs.call("poly", _poly, x, y, 2)
+    assert isinstance(programs._LOADED[str(store / files[0])][0], jax.stages.Compiled)
     programs.use_folder(None)
     plain = programs.call("poly", _poly, x, y, 2)
     programs.use_folder(str(store))
@@ -52,13 +69,14 @@ def test_call_matches_filter_jit_and_reuses_its_file(store, monkeypatch):
     # other shapes, another static value: other files
     programs.call("poly", _poly, np.arange(3.0), np.ones(3), 2)
     programs.call("poly", _poly, x, y, 3)
-    assert len(list(store.iterdir())) == 3
-    # a damaged file is exported again (by a new process)
+    assert len(_exported(store)) == 3 and len(_executables(store)) == 3
+    # damaged files are made again (by a new process)
     (store / files[0]).write_bytes(b"not a program")
+    exe.write_bytes(b"not an executable")
     monkeypatch.setattr(programs, "_LOADED", {})
     again = programs.call("poly", _poly, x, y, 2)
     np.testing.assert_allclose(again["s"], plain["s"], rtol=1e-15)
-    assert (store / files[0]).stat().st_size > 100
+    assert (store / files[0]).stat().st_size > 100 and exe.stat().st_size > 100
 
 
 def test_no_file_where_the_key_is_not_enough(store):
@@ -86,7 +104,7 @@ def test_simulate_report_through_the_store(store):
     craft, w0, T = Spacecraft(200.0, 300.0, 400.0), flat_spin(spin_rpm=5.0), (10.0, -10.0, 0.0)
     ref = reference_events((200.0, 300.0, 400.0), np.asarray(w0), T, t_end=60.0)
     p, m, curve = cli.simulate_report(craft, w0, np.array(T), 60.0, samples=7)
-    assert p["motion"] == "fast_recovery" and len(list(store.iterdir())) == 1
+    assert p["motion"] == "fast_recovery" and len(_exported(store)) == 1
     for k in ("t_first_min_w1", "t_sep", "t_w3_zero", "t_w2_zero"):
         assert p[k] == pytest.approx(getattr(ref, k), abs=1e-6), k
     ts, ys = curve
@@ -94,15 +112,16 @@ def test_simulate_report_through_the_store(store):
     np.testing.assert_allclose(ys, ref.sol.sol(ts).T, rtol=0, atol=1e-8)
 
 
-def test_feeding_outputs_back_compiles_the_program_once(store):
-    # An exported program's outputs are committed to a device; a loop that feeds them
-    # back (the Adam step) mixes them with uncommitted inputs. One compilation serves both.
+def test_feeding_outputs_back_runs_the_one_compiled_program(store):
+    # A kept program's outputs are committed to a device; a loop that feeds them back (the
+    # Adam step) mixes them with uncommitted inputs: the one compiled executable runs both
+    # (it cannot compile again).
     x, y = np.arange(4.0), np.linspace(0.0, 1.0, 4)
     out = programs.call("poly", _poly, x, y, 2)
     assert out["s"].committed
     again = programs.call("poly", _poly, out["s"], y, 2)
     (run, _), = programs._LOADED.values()
-    assert run._cache_size() == 1
+    assert isinstance(run, jax.stages.Compiled)
     np.testing.assert_allclose(again["s"], out["s"] * y + 1.0, rtol=1e-15)
 
 
@@ -116,12 +135,12 @@ def test_prefetch_compiles_in_the_background_once(store, monkeypatch):
     assert thread is not None
     thread.join()
     (run, _), = programs._LOADED.values()
-    assert run._cache_size() == 1
+    assert isinstance(run, jax.stages.Compiled)
     out = programs.call("poly", _poly, x + 1.0, y, 2)
-    assert run._cache_size() == 1
+    assert programs._LOADED[next(iter(programs._LOADED))][0] is run
     np.testing.assert_allclose(out["s"], (x + 1.0) * y + 1.0, rtol=1e-15)
     assert programs.prefetch("poly", _poly, x, y, 2) is None
-    assert len(list(store.iterdir())) == 1
+    assert len(_exported(store)) == 1
     programs.use_folder(None)
     assert programs.prefetch("poly", _poly, x, y, 2) is None
 
@@ -133,7 +152,7 @@ def test_emitters_are_part_of_the_program(store, monkeypatch):
     x, y = np.arange(5.0), np.linspace(0.0, 1.0, 5)
     a = programs.call("poly", _poly, x, y, 2)
     b = programs.call("poly", _poly, x, y, 2, emitters="fusion")
-    assert len(list(store.iterdir())) == 2
+    assert len(_exported(store)) == 2 and len(_executables(store)) == 2
     np.testing.assert_allclose(a["s"], b["s"], rtol=1e-15)
     with pytest.raises(ValueError, match="emitters"):
         programs.call("poly", _poly, x, y, 2, emitters="llvm")
@@ -147,7 +166,7 @@ def test_kept_programs_carry_no_source_locations(store):
 
     x, y = np.arange(4.0), np.linspace(0.0, 1.0, 4)
     out = programs.call("poly", _poly, x, y, 3)
-    (path,) = store.iterdir()
+    (path,) = _exported(store)
     data, _ = pickle.loads(path.read_bytes())
     text = export.deserialize(bytearray(data)).mlir_module()
     assert 'loc("' not in text and "test_programs.py" not in text  # no named location
@@ -156,3 +175,48 @@ def test_kept_programs_carry_no_source_locations(store):
     assert jax.tree.structure(out) == jax.tree.structure(plain)
     for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(plain), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+_PROCESS = """
+import sys, numpy as np, jax
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_compilation_cache_dir", sys.argv[2])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+sys.path.insert(0, sys.argv[3])
+from flatspin_jax import programs
+from test_programs import _poly
+programs.use_folder(sys.argv[1])
+out = programs.call("poly", _poly, np.arange(6.0), np.linspace(0.0, 1.0, 6), 2)
+(run, _), = programs._LOADED.values()
+print(type(run).__name__, repr(float(out["s"].sum())), repr(float(out["pair"][0])))
+"""
+
+
+def test_executables_load_in_another_process(tmp_path):
+    # The executable written by one process runs in the next (XLA:CPU resolves its
+    # kernels by name there, so an executable that lacked them would fail at its first
+    # run); where the executable file is lost, JAX's persistent cache holds the program
+    # (under its own name) and the process must not write a copy of that cached
+    # executable (XLA:CPU cannot serialise one loaded from a cache: it would fail in the
+    # next process), but one it compiled itself.
+    folder, cache = tmp_path / "store", tmp_path / "jax_cache"
+
+    def run():
+        done = subprocess.run([sys.executable, "-c", _PROCESS, str(folder), str(cache),
+                               os.path.dirname(__file__)],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        return done.stdout.split()
+
+    x, y = np.arange(6.0), np.linspace(0.0, 1.0, 6)
+    expect = [repr(float((x * y + 1.0).sum())), repr(float(x.sum()))]
+    first = run()  # compiles, writes both files
+    assert first[1:] == expect
+    (exe,) = _executables(folder)
+    second = run()  # loads the executable
+    assert second == ["Compiled", *expect]
+    exe.unlink()  # lost: the next process meets the program in JAX's cache
+    assert run()[1:] == expect
+    fourth = run()  # whatever the third wrote loads and runs here
+    assert fourth == ["Compiled", *expect] and len(_executables(folder)) == 1
