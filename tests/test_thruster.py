@@ -161,3 +161,21 @@ def test_face_search_stays_on_the_face_and_beats_the_centre(paper_craft, w0, thr
     np.testing.assert_allclose(r.torque, np.cross(pos, F * d), atol=1e-9)
     assert r.motion == "fast_recovery"
     assert r.dE_max_final <= 1.1251 * (1 + 2e-3)
+
+
+def test_the_answers_evaluation_is_the_reference_solve(result, paper_craft, w0):
+    # The answer's events and margin come from the loss's own solve (thruster.py,
+    # final_evaluation): against scipy DOP853 with its own event location at rtol 1e-12
+    # (tests/reference.py), the diffrax solve at rtol 1e-10 gives event times within ~1e-8
+    # s (recovery/simulate.py SolverOptions); 1e-6 s leaves room for the event location's
+    # own tolerance. The class and the margin's sign agree with the reference's class.
+    from reference import reference_events
+
+    ev = result.evaluation
+    ref = reference_events((200.0, 300.0, 400.0), np.asarray(w0), np.asarray(result.torque))
+    for k in ("t_first_min_w1", "t_sep", "t_w3_zero", "t_w2_zero"):
+        assert float(getattr(ev.metrics, k)) == pytest.approx(getattr(ref, k), abs=1e-6), k
+    assert math.isnan(float(ev.metrics.t_second_min_w1))  # one w1 minimum: fast
+    assert math.isnan(ref.t_second_min_w1) or ref.t_second_min_w1 > ref.t_sep
+    assert int(ev.code) == FAST_RECOVERY and bool(ev.fast) and float(ev.fast_margin) > 0
+    np.testing.assert_allclose(ev.torque, result.torque, rtol=0, atol=0)

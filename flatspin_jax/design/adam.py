@@ -16,6 +16,11 @@ reuses the compiled step instead of tracing it again. The step runs through
 :func:`flatspin_jax.programs.call` (``equinox.filter_jit`` unless a command keeps its
 programs on disk, which module-level functions allow).
 
+A loss may return ``(value, aux)``: ``aux`` (a pytree of per-lane arrays, e.g. the metrics
+behind the value) is an output of the same compiled step, and :func:`evaluate_loss` runs
+that step at given points to read it, so a search reports its answer's metrics without a
+program of its own for them.
+
 Convergence: every lane moves less than ``tol`` (max norm, in x's units) in one step, or
 ``max_steps``. Lanes whose loss is not finite (e.g. no recovery) keep their point: their
 gradient is zeroed so they cannot poison the batch.
@@ -42,8 +47,8 @@ import optax
 from .. import programs
 from ..recovery.simulate import SolverOptions
 
-__all__ = ["AdamOptions", "AdamRun", "projected_adam", "prefetch_step", "FORWARD",
-           "forward_grad", "clip_to_box", "step_traces"]
+__all__ = ["AdamOptions", "AdamRun", "projected_adam", "prefetch_step", "evaluate_loss",
+           "FORWARD", "forward_grad", "clip_to_box", "step_traces"]
 
 
 @dataclass(frozen=True)
@@ -118,18 +123,29 @@ def clip_to_box(x, lane, data):
     return jnp.clip(x, lane["lo"], lane["hi"])
 
 
+def _value_and_aux(loss):
+    """``loss`` as a function returning (value, aux): aux None where it returns a value."""
+    def f(x, lane, data):
+        out = loss(x, lane, data)
+        return out if isinstance(out, tuple) else (out, None)
+
+    return f
+
+
 def _step(loss, project, guarded, hyper, x, state, lanes, data, scale, best_x, best_v):
-    """One projected Adam step of every lane (compiled through flatspin_jax.programs)."""
+    """One projected Adam step of every lane (compiled through flatspin_jax.programs):
+    (x_new, state, scale, best_x, best_v, value, aux), value and aux those at x."""
     key = getattr(loss, "__qualname__", repr(loss))
     _TRACES[key] = _TRACES.get(key, 0) + 1  # runs at trace time only
     opt = _optimizer(hyper)
-    val, g = jax.vmap(jax.value_and_grad(loss), in_axes=(0, 0, None))(x, lanes, data)
+    (val, aux), g = jax.vmap(jax.value_and_grad(_value_and_aux(loss), has_aux=True),
+                             in_axes=(0, 0, None))(x, lanes, data)
     bad = ~(jnp.isfinite(val) & jnp.all(jnp.isfinite(g), axis=1))
     upd, new_state = jax.vmap(opt.update)(jnp.where(bad[:, None], 0.0, g), state)
     if not guarded:
         x_new = jax.vmap(project, in_axes=(0, 0, None))(optax.apply_updates(x, upd), lanes,
                                                         data)
-        return x_new, new_state, scale, best_x, best_v, val
+        return x_new, new_state, scale, best_x, best_v, val, aux
     val = jnp.where(bad, jnp.inf, val)
     better = val < best_v
     best_x = jnp.where(better[:, None], x, best_x)
@@ -145,7 +161,7 @@ def _step(loss, project, guarded, hyper, x, state, lanes, data, scale, best_x, b
     new_state = (adam, *new_state[1:])
     x_new = jnp.where(jumped[:, None], best_x, x_new)
     scale = jnp.where(jumped, 0.5 * scale, scale)
-    return x_new, new_state, scale, best_x, best_v, val
+    return x_new, new_state, scale, best_x, best_v, val, aux
 
 
 @eqx.filter_jit
@@ -153,8 +169,9 @@ def _project_all(project, x, lanes, data):
     return jax.vmap(project, in_axes=(0, 0, None))(x, lanes, data)
 
 
-def _first_step_inputs(project, x0, lanes, data, opts):
-    """(hyper, x, state, lanes, scale, best_x, best_v) of the first step from starts x0."""
+def _first_step_inputs(project, x0, lanes, data, opts, projected=True):
+    """(hyper, x, state, lanes, scale, best_x, best_v) of the first step from starts x0
+    (projected onto the feasible set unless ``projected`` is False)."""
     x = jnp.asarray(x0, dtype=jnp.result_type(float))
     if x.ndim != 2:
         raise ValueError(f"starts must have shape (n, p), got {x.shape}")
@@ -163,7 +180,8 @@ def _first_step_inputs(project, x0, lanes, data, opts):
         lanes = jnp.zeros((n_lanes,))
     hyper = opts.hyper()
     state = jax.vmap(_optimizer(hyper).init)(x)
-    x = _project_all(project, x, lanes, data)
+    if projected:
+        x = _project_all(project, x, lanes, data)
     scale = jnp.ones(n_lanes, x.dtype)
     return hyper, x, state, lanes, scale, x, jnp.full(n_lanes, jnp.inf, x.dtype)
 
@@ -210,7 +228,7 @@ def projected_adam(
     converged, n, history = False, 0, []
     val = None
     for n in range(1, int(opts.max_steps) + 1):
-        x_new, state, scale, best_x, best_v, val = programs.call(
+        x_new, state, scale, best_x, best_v, val, _ = programs.call(
             "adam_step", _step, loss, project, opts.jump is not None, hyper, x, state, lanes,
             data, scale, best_x, best_v)
         moved = np.max(np.abs(np.asarray(x_new) - np.asarray(x)), axis=1)  # on the host
@@ -235,6 +253,22 @@ def projected_adam(
                    history=np.asarray(history))
 
 
+def evaluate_loss(loss: Callable, x, project: Callable, lanes=None, data=None, *,
+                  options: AdamOptions | None = None):
+    """(value (n,), aux) of ``loss`` at the points ``x`` (n, p), as they are (not
+    projected), by the compiled step of a :func:`projected_adam` run with these shapes
+    and ``options`` (plain or guarded), its update discarded: aux (numpy leaves) is what
+    the loss returns beside its value (module docstring; None if nothing). One step costs
+    a gradient, far less than loading or compiling a program of its own for the
+    metrics."""
+    opts = AdamOptions() if options is None else options
+    inputs = _first_step_inputs(project, x, lanes, data, opts, projected=False)
+    hyper, x, state, lanes, scale, best_x, best_v = inputs
+    *_, val, aux = programs.call("adam_step", _step, loss, project, opts.jump is not None,
+                                 hyper, x, state, lanes, data, scale, best_x, best_v)
+    return np.asarray(val), jax.tree.map(np.asarray, aux)
+
+
 #: Solver options for the searches' gradients: forward mode through the solve (see
 #: :func:`forward_grad`).
 FORWARD = SolverOptions(adjoint=diffrax.ForwardMode())
@@ -248,8 +282,8 @@ def _zero_cotangent(a):
 
 
 def forward_grad(fun):
-    """``fun(x, *data) -> scalar`` with its reverse-mode gradient in x (p,) computed by
-    forward mode (p tangents through one solve, ``FORWARD`` solver options).
+    """``fun(x, *data) -> scalar`` (or ``(scalar, aux)``) with its reverse-mode gradient in
+    x (p,) computed by forward mode (p tangents through one solve, ``FORWARD`` solver options).
 
     Why: projected Adam takes ``jax.grad``; the direction searches have p = 1 to 4
     parameters, where forward mode is far cheaper than the checkpointed reverse mode
@@ -266,12 +300,18 @@ def forward_grad(fun):
         return fun(x, *data)
 
     def fwd(x, *data):
+        # fun may return (value, aux) (adam.py, module docstring): aux passes through
         basis = jnp.eye(x.shape[0], dtype=x.dtype)
-        vals, ders = jax.vmap(lambda v: jax.jvp(lambda y: fun(y, *data), (x,), (v,)))(basis)
-        return vals[0], (ders, data)
+        outs, ders = jax.vmap(lambda v: jax.jvp(lambda y: fun(y, *data), (x,), (v,)))(basis)
+        out = jax.tree.map(lambda a: a[0], outs)  # the same primal in every row
+        if isinstance(out, tuple):
+            ders = ders[0]
+        return out, (ders, data)
 
     def bwd(res, ct):
         ders, data = res
+        if isinstance(ct, tuple):  # (value, aux): aux is not differentiated
+            ct = ct[0]
         return (ct * ders, *jax.tree.map(_zero_cotangent, data))
 
     f.defvjp(fwd, bwd)

@@ -39,8 +39,10 @@ Adam (``adam.py``, all starts in one jitted batch, tilt in deg, face offsets res
 that the face spans the same numeric range as the cone) from them. Convergence: every
 start moves less than ``tol_deg`` in one step (max norm), or ``max_steps``. The answer is
 the best *fast* end point, or the best fast (refined) grid point if none is better: never
-worse than the grid, always a fast recovery; its ``fast_margin`` and events come from the
-diffrax evaluator (:func:`evaluate_placements`).
+worse than the grid, always a fast recovery; its ``fast_margin`` and events are those of
+the diffrax solve inside the loss (:func:`thruster_loss`'s aux, read by one more run of
+the compiled Adam step, :func:`final_evaluation`; the recovery evaluator with its own
+program gives the same numbers).
 
 Step sizes: from a refined start Adam needs only a small first step, ``learning_rate`` =
 0.03 deg decaying by 0.93 a step (a lane moves up to 0.43 deg, ten times the start's
@@ -52,6 +54,7 @@ decaying by 0.96; the same optimum (tilt -5.80, +0.00 deg, dE_max(inf) 1.1251 N 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -63,10 +66,11 @@ import numpy as np
 from ..batch.grid import GridEvaluation, grid_evaluation
 from ..physics.body import Spacecraft
 from ..physics.torque import Face, Thruster, project_to_cone
-from ..recovery.classify import MOTION_NAMES
-from ..recovery.evaluate import Evaluation, as_inertia, evaluate
+from ..recovery.classify import MOTION_NAMES, is_fast, motion_code
+from ..recovery.evaluate import Evaluation, as_inertia
+from ..recovery.events import RecoveryMetrics
 from ..recovery.margins import recovery_margins
-from .adam import FORWARD, AdamOptions, forward_grad, prefetch_step, projected_adam
+from .adam import FORWARD, AdamOptions, evaluate_loss, forward_grad, prefetch_step, projected_adam
 
 __all__ = ["ThrusterResult", "thruster_search", "cone_landscape"]
 
@@ -288,13 +292,26 @@ def placement_directions(placement: Placement, xs) -> np.ndarray:
     return _placement_rows(placement, xs)[1]
 
 
-def evaluate_placements(craft, omega0, placement: Placement, xs, t_end, *,
-                        margins: bool = False) -> Evaluation:
-    """Metrics, class (and margins) at the search vectors xs (N, p) (the one evaluator,
-    :func:`~flatspin_jax.recovery.evaluate.evaluate`): the search's answer, whose
-    ``fast_margin`` and events the result reports."""
-    return evaluate(craft, omega0, placement_torques(placement, xs), t_end=t_end,
-                    margins=margins)
+def final_evaluation(placement: Placement, xs, data, options: AdamOptions,
+                     lanes: int) -> Evaluation:
+    """The :class:`Evaluation` with margins at the search vectors xs (n, p), n <= ``lanes``
+    the search's Adam lanes (fewer are padded with the first), from the aux of
+    :func:`thruster_loss` by one run of the search's compiled Adam step
+    (:func:`~.adam.evaluate_loss`; ``data`` and ``options`` those of the search): the
+    solve of :func:`~flatspin_jax.recovery.evaluate.evaluate` with margins (the same
+    function and solver options), without loading or compiling the evaluator's program
+    (4.5 MB compiled: 6-9 s to compile, ~0.9 s to load, 2 cores) for a few points."""
+    xs = np.asarray(xs, dtype=float)
+    n = len(xs)
+    lanes = max(n, int(lanes))
+    padded = np.concatenate([xs, np.repeat(xs[:1], lanes - n, axis=0)])
+    _, aux = evaluate_loss(thruster_loss, padded, project_placement, None, data,
+                           options=options)
+    aux = jax.tree.map(lambda v: v[:n], aux)
+    return Evaluation(metrics=RecoveryMetrics(**aux["metrics"]),
+                      fast_margin=aux["fast_margin"], w1_first_min=aux["w1_first_min"],
+                      t_fast_margin=aux["t_fast_margin"], code=aux["code"],
+                      fast=aux["fast"], torque=placement_torques(placement, xs))
 
 
 def grid_placements(craft, omega0, placement: Placement, xs, t_end) -> GridEvaluation:
@@ -351,7 +368,14 @@ def thruster_loss(x, lane, data):
     m = recovery_margins(Spacecraft(i[0], i[1], i[2]), data["omega0"],
                          data["placement"].torque(x), t_end=data["t_end"], options=FORWARD)
     deficit = jnp.maximum(0.0, data["delta"] - m.fast_margin)
-    return m.metrics.dE_max_final / data["dE_ref"] + _PENALTY_MU * deficit / data["m_ref"]
+    value = m.metrics.dE_max_final / data["dE_ref"] + _PENALTY_MU * deficit / data["m_ref"]
+    # what final_evaluation reads: the recovery evaluator's fields with margins
+    aux = {"metrics": {f.name: getattr(m.metrics, f.name)
+                       for f in dataclasses.fields(m.metrics)},
+           "fast_margin": m.fast_margin, "w1_first_min": m.w1_first_min,
+           "t_fast_margin": m.t_fast_margin, "code": motion_code(m.metrics),
+           "fast": is_fast(m.metrics)}
+    return value, aux
 
 
 def project_placement(x, lane, data):
@@ -459,9 +483,10 @@ def thruster_search(
         k = int(np.argmin(v0))
         xs, dE_grid, ig = np.concatenate([xs, x0[k:k + 1]]), np.append(dE_grid, v0[k]), len(xs)
 
-    run = projected_adam(thruster_loss, x0, project_placement, None, loss_data(dE_grid[ig]),
+    data = loss_data(dE_grid[ig])
+    run = projected_adam(thruster_loss, x0, project_placement, None, data,
                          options=options, progress=progress, label="x", unit="(deg)")
-    fin = evaluate_placements(craft, w0, place, run.x, t_end, margins=True)
+    fin = final_evaluation(place, run.x, data, options, len(x0))
     fin_fast = fin.fast & np.isfinite(fin.dE_max_final)
     dE_fin = np.where(fin_fast, fin.dE_max_final, np.inf)
     j = int(np.argmin(dE_fin))
@@ -469,7 +494,7 @@ def thruster_search(
         x_best, rec = run.x[j], fin.take(j)
     else:  # the refinement never beat the grid: keep the grid point (with its margin)
         x_best = xs[ig]
-        rec = evaluate_placements(craft, w0, place, xs[ig:ig + 1], t_end, margins=True).take(0)
+        rec = final_evaluation(place, xs[ig:ig + 1], data, options, len(x0)).take(0)
     return ThrusterResult(
         **answer_fields(thruster, place, x_best, x0, run),
         torque=tuple(float(v) for v in rec.torque),
