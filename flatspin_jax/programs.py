@@ -77,6 +77,12 @@ _LOADED: dict = {}
 _RAN: set = set()
 _LOCKS: dict = {}
 _LOCKS_LOCK = threading.Lock()
+#: Held while a thread traces or lowers a program (Python, under the GIL): threads that
+#: would trace side by side take turns instead, so that the first program traced starts
+#: compiling (outside the GIL) while the next is traced. Side by side, the GIL's turns had
+#: every program finish its tracing at about the same time, one core idle until then
+#: (measured on a cold design job, 2 cores: 1.1 cores busy over its first 10 s).
+_TRACING = threading.Lock()
 #: Seconds each thread waited for a program that another thread was compiling.
 _WAITED: dict = {}
 
@@ -352,7 +358,9 @@ def _prepare(path, fun, in_tree, static, specs, emitters) -> None:
     """Load, or export and compile, the program of ``path`` into ``_LOADED`` (None: not
     exportable): its compiled executable from the file beside it where a machine of this
     kind wrote one (:func:`_executable_path`), else the exported program (read from
-    ``path`` or exported and written there) compiled here and its executable written."""
+    ``path`` or exported and written there) compiled here and its executable written.
+    Exporting and lowering hold :data:`_TRACING` together (one thread's program goes on to
+    compile while the next is traced)."""
     import jax
 
     if path in _LOADED:
@@ -362,42 +370,61 @@ def _prepare(path, fun, in_tree, static, specs, emitters) -> None:
     if exe is not None:
         _LOADED[path] = exe
         return
-    got = _load(path) if os.path.exists(path) else None
-    if got is None:
-        try:
-            got = _export(fun, in_tree, static, specs)
-        except Exception:  # not exportable (e.g. a host callback): compiled as usual
-            _LOADED[path] = None
-            return
-        # An output tree that does not survive pickling: used in this process only.
-        if not _store(path, *got):
-            _LOADED[path] = (jax.jit(got[0].call,
-                                     compiler_options=EMITTERS[emitters] or None), got[1])
-            return
-    exp, out_tree = got
-    _LOADED[path] = _compile(exp, out_tree, emitters, specs, xpath)
+    with _TRACING:
+        got = _load(path) if os.path.exists(path) else None
+        if got is None:
+            try:
+                got = _export(fun, in_tree, static, specs)
+            except Exception:  # not exportable (e.g. a host callback): compiled as usual
+                _LOADED[path] = None
+                return
+            # An output tree that does not survive pickling: used in this process only.
+            if not _store(path, *got):
+                _LOADED[path] = (jax.jit(got[0].call,
+                                         compiler_options=EMITTERS[emitters] or None), got[1])
+                return
+        exp, out_tree = got
+        lowered = _lower(exp, emitters, specs, xpath, "")
+    _LOADED[path] = _compile(lowered, exp, out_tree, emitters, specs, xpath)
 
 
-def _compile(exp, out_tree, emitters, specs, xpath):
-    """(compiled program, output tree) of the exported ``exp``, its executable written to
-    ``xpath``. XLA:CPU cannot serialise an executable that JAX's persistent cache loaded
-    (its kernels are not kept: in a second process it fails with "NOT_FOUND: Function ...
-    not found"), so the program is compiled under a name of its own, the file's
-    (the cache key holds the module's name): only a process that compiled it would find
-    it in JAX's cache, and one that does (its executable file lost) compiles it once more
-    under another name rather than keep a copy that cannot be loaded."""
+def _lower(exp, emitters, specs, xpath, attempt):
+    """(the jitted ``exp`` under a name of its own (:func:`_compile`), its lowering or
+    None where it cannot be lowered ahead: it then compiles at its first call, as jit
+    does)."""
     import jax
 
-    stem = os.path.basename(xpath)[:-len(".bin")].replace("-", "_")
-    for attempt in ("", "_again"):
-        def program(*leaves):
-            return exp.call(*leaves)
+    def program(*leaves):
+        return exp.call(*leaves)
 
-        program.__name__ = program.__qualname__ = f"flatspin_{stem}{attempt}"
-        jitted = jax.jit(program, compiler_options=EMITTERS[emitters] or None)
+    stem = os.path.basename(xpath)[:-len(".bin")].replace("-", "_")
+    program.__name__ = program.__qualname__ = f"flatspin_{stem}{attempt}"
+    jitted = jax.jit(program, compiler_options=EMITTERS[emitters] or None)
+    try:
+        return jitted, jitted.lower(*specs)
+    except Exception:
+        return jitted, None
+
+
+def _compile(lowered, exp, out_tree, emitters, specs, xpath):
+    """(compiled program, output tree) of ``lowered`` (:func:`_lower`'s pair), its
+    executable written to ``xpath``. XLA:CPU cannot serialise an executable that JAX's
+    persistent cache loaded (its kernels are not kept: in a second process it fails with
+    "NOT_FOUND: Function ... not found"), so the program is compiled under a name of its
+    own, the file's (the cache key holds the module's name): only a process that compiled
+    it would find it in JAX's cache, and one that does (its executable file lost)
+    compiles it once more under another name rather than keep a copy that cannot be
+    loaded."""
+    for attempt in ("", "_again"):
+        if attempt:
+            with _TRACING:
+                lowered = _lower(exp, emitters, specs, xpath, attempt)
+        jitted, low = lowered
+        if low is None:
+            return jitted, out_tree
         hits = _cache_hits()
         try:
-            compiled = jitted.lower(*specs).compile()
+            compiled = low.compile()
         except Exception:  # compiled at its first call instead, as jit does
             return jitted, out_tree
         if _cache_hits() == hits:
