@@ -264,17 +264,25 @@ def call(name: str, fun: Callable, *args, emitters: str = "elemental"):
     structure, so one name may serve several functions. Where no folder is set (the
     default, and every library use), this is ``equinox.filter_jit(fun)(*args)`` with
     XLA's default options."""
+    return _call(name, fun, args, emitters, run=True)
+
+
+def _call(name, fun, args, emitters, *, run):
+    """:func:`call`; with ``run`` False (:func:`prefetch`) the program is only made
+    ready: loaded or compiled, run once only where it compiles at its first call (a
+    jitted fallback), and nothing is returned."""
     if emitters not in EMITTERS:
         raise ValueError(f"emitters must be one of {sorted(EMITTERS)}, got {emitters!r}")
     if _FOLDER is None:
-        return _jitted(fun)(*args)
+        return _jitted(fun)(*args) if run else None
     path, leaves, in_tree, static, specs = _place(name, fun, args, emitters)
     if path is None:
-        return _jitted(fun)(*args)
+        return _jitted(fun)(*args) if run else None
     if path not in _LOADED or path not in _RAN:
-        # One thread exports (or loads) a program and compiles it by its first run; a
-        # thread that needs the same program meanwhile waits for it instead of
-        # compiling it a second time (the design job runs two threads).
+        # One thread loads, or exports and compiles, a program; a thread that needs the
+        # same program meanwhile waits for it instead of compiling it a second time (the
+        # design job runs two threads). A program that compiles at its first call (a
+        # jitted fallback of _compile) makes that call under the lock too.
         lock = _lock(path)
         if not lock.acquire(blocking=False):  # another thread prepares it: wait, counted
             t0 = time.perf_counter()
@@ -286,28 +294,40 @@ def call(name: str, fun: Callable, *args, emitters: str = "elemental"):
                 _RAN.discard(path)
                 _prepare(path, fun, in_tree, static, specs, emitters)
             if _LOADED[path] is not None and path not in _RAN:
-                out = _run(path, leaves)
-                _RAN.add(path)
-                return out
+                if _is_compiled(_LOADED[path][0]):
+                    _RAN.add(path)
+                else:
+                    out = _run(path, leaves)
+                    _RAN.add(path)
+                    return out if run else None
         finally:
             lock.release()
+    if not run:
+        return None
     if _LOADED[path] is None:
         return _jitted(fun)(*args)
     return _run(path, leaves)
 
 
+def _is_compiled(program) -> bool:
+    import jax
+
+    return isinstance(program, jax.stages.Compiled)
+
+
 def prefetch(name: str, fun: Callable, *args,
              emitters: str = "elemental") -> threading.Thread | None:
-    """Start :func:`call` ``(name, fun, *args, emitters=emitters)`` in a background thread
-    and return it
-    (None where no folder is set: the library compiles nothing ahead; None where the
-    program is not kept, has run already or is being compiled), its output
-    discarded: a caller that knows the shapes of a program it will need later (an Adam
-    step, whose starts come from an engine grid) lets XLA compile it while the caller's
-    own thread works. When the caller reaches the same call it waits for that thread's
-    compilation instead of doing a second one (the lock of :func:`call`). ``args`` must
-    be valid inputs (the program runs once on them); an error in the thread is dropped,
-    the caller's own call then meets it again."""
+    """Make the program of :func:`call` ``(name, fun, *args, emitters=emitters)`` ready in
+    a background thread (load its executable, or export and compile it) and return the
+    thread (None where no folder is set: the library compiles nothing ahead; None where
+    the program is not kept, is ready already or is being prepared): a caller that knows
+    the shapes of a program it will need later (an Adam step, whose starts come from an
+    engine grid) lets XLA compile or load it while the caller's own thread works. When
+    the caller reaches the same call it waits for that thread instead of doing the work a
+    second time (the lock of :func:`call`). The program does not run, except where it
+    compiles at its first call (a jitted fallback): ``args`` must be valid inputs of the
+    right shapes. An error in the thread is dropped, the caller's own call then meets it
+    again."""
     if _FOLDER is None:
         return None
     path = _place(name, fun, args, emitters)[0]
@@ -316,7 +336,7 @@ def prefetch(name: str, fun: Callable, *args,
 
     def run():
         try:
-            call(name, fun, *args, emitters=emitters)
+            _call(name, fun, args, emitters, run=False)
         except Exception:  # the caller's own call reports it
             pass
 

@@ -329,7 +329,7 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
     import matplotlib.pyplot as plt
 
     from ..design.burn import burn_trajectory, evaluate_burns
-    from ..design.sensitivity import thruster_sensitivity_table
+    from ..design.sensitivity import prefetch_thruster_sensitivity, thruster_sensitivity_table
     from ..design.thruster import thruster_search
     from ..physics.body import coast_nutation_angle, delta_E_max
     from ..physics.units import rpm_to_rad_s
@@ -341,6 +341,11 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
     best = thruster_search(craft, omega0, thruster, t_end=cfg.t_end_s, progress=progress,
                            n_starts=cfg.search_starts, max_steps=cfg.search_steps,
                            tol_deg=cfg.search_tol_deg)
+    # The sensitivities' Jacobian program (step 5; its shapes do not depend on the
+    # answer) loads or compiles in the background while the burn and the trajectory run.
+    # Not earlier: tracing takes turns (programs.py), and the searches' programs come first.
+    prefetch_thruster_sensitivity(craft, rpm_to_rad_s(abs(cfg.spin_rpm)), thruster,
+                                  t_end=cfg.t_end_s)
     T = jnp.asarray(best.torque)
     m = best.evaluation.metrics  # the search's own solve of its answer
     rec = {

@@ -55,7 +55,7 @@ from ..recovery.simulate import SolverOptions
 
 __all__ = ["METRICS", "PARAMETERS", "THRUSTER_METRICS", "THRUSTER_PARAMETERS",
            "sensitivity_table", "thruster_sensitivity_table", "format_sensitivity_table",
-           "top_sensitivities", "critical_torque_of"]
+           "top_sensitivities", "critical_torque_of", "prefetch_thruster_sensitivity"]
 
 METRICS = ("T1_star", "t_sep", "dE_max_final", "fast_margin", "w1_first_min")
 PARAMETERS = ("A", "B", "C", "Omega0", "T1", "T2", "T3", "magnitude", "alpha", "elevation")
@@ -262,11 +262,9 @@ def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
         raise ValueError(f"Omega0 must be a positive spin rate [rad/s], got {Omega0!r}")
     r = np.asarray(thruster.position, dtype=np.float64)
     F = float(thruster.force)
-    theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0), F,
-                      *tilt, *r])
-    nominal = jnp.asarray(thruster.nominal_direction, dtype=jnp.float64)
-    y, T, jac = programs.call("thruster_jacobians", _thruster_jacobians, jnp.asarray(theta),
-                              jnp.asarray(nominal), jnp.asarray(float(t_end)))
+    args = _thruster_args(craft, Omega0, thruster, tilt, t_end)
+    theta, nominal = np.asarray(args[0]), args[1]
+    y, T, jac = programs.call("thruster_jacobians", _thruster_jacobians, *args)
     y, T, jac = np.asarray(y), np.asarray(T), np.asarray(jac)
 
     deg = math.pi / 180.0
@@ -292,6 +290,28 @@ def thruster_sensitivity_table(craft: Spacecraft, Omega0, thruster: Thruster,
                           "nominal_direction": np.asarray(nominal).tolist(),
                           "tilt_rad": tilt.tolist(), "torque": T.tolist()}
     return table
+
+
+def _thruster_args(craft, Omega0, thruster, tilt, t_end):
+    """The arrays of the thruster Jacobians' program: theta (A, B, C, Omega0, F, tilt_a,
+    tilt_b, r_x, r_y, r_z), the nominal direction, t_end."""
+    theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0),
+                      float(thruster.force), *np.asarray(tilt, np.float64).ravel(),
+                      *np.asarray(thruster.position, np.float64)])
+    return (jnp.asarray(theta), jnp.asarray(thruster.nominal_direction, dtype=jnp.float64),
+            jnp.asarray(float(t_end)))
+
+
+def prefetch_thruster_sensitivity(craft: Spacecraft, Omega0, thruster: Thruster, *,
+                                  t_end: float = 200.0):
+    """Load or compile the program of a later :func:`thruster_sensitivity_table` (any
+    tilt) in a background thread, where a command keeps its programs
+    (:func:`flatspin_jax.programs.prefetch`; otherwise nothing happens). Returns the
+    thread or None."""
+    if not programs.keeping():
+        return None
+    return programs.prefetch("thruster_jacobians", _thruster_jacobians,
+                             *_thruster_args(craft, Omega0, thruster, (0.0, 0.0), t_end))
 
 
 def top_sensitivities(table: dict, n: int = 5) -> list[dict]:
