@@ -19,14 +19,15 @@ listener before running ``flatspin_jax.cli.main`` and records the spans of JAX's
 events, ``/jax/core/compile/jaxpr_trace_duration`` (tracing Python to a jaxpr),
 ``.../jaxpr_to_mlir_module_duration`` (lowering) and ``.../backend_compile_duration``
 (XLA compilation, or loading it from the persistent cache on a hit; the load alone is
-``/jax/compilation_cache/cache_retrieval_time_sec``). Spans of one kind can nest (a jit
-traced inside another's trace), so each column is the length of the union of its spans,
-not their sum (across threads too: ``flatspin design`` runs two, so one thread's tracing
-may overlap the other's compilation, the columns then add up to more than the wall time
-and "rest" may come out negative). "rest" = wall - import - trace - lower - compile:
-running the compiled programs plus Python. "import" is the time to import jax and the
-package. The load of the machine (``os.getloadavg``) is printed beside every case: the
-machine may be shared.
+``/jax/compilation_cache/cache_retrieval_time_sec``), with the program store's loads of
+its kept executables (``programs.EXECUTABLE_LOAD_EVENT``) counted as cache hits. Spans
+of one kind can nest (a jit traced inside another's trace), so each column is the length
+of the union of its spans, not their sum (across threads too: ``flatspin design`` runs
+two, so one thread's tracing may overlap the other's compilation, the columns then add
+up to more than the wall time and "rest" may come out negative). "rest" = wall - import
+- trace - lower - compile: running the compiled programs plus Python. "import" is the
+time to import jax and the package. The load of the machine (``os.getloadavg``) is
+printed beside every case: the machine may be shared.
 
 Writes the table to ``experiments/results/bench_cli_cpu2.txt`` (``--out`` to change).
 """
@@ -74,13 +75,16 @@ def union(iv):
         total += b - max(a, end)
         end = b
     return total
+from flatspin_jax.programs import EXECUTABLE_LOAD_EVENT
+exe = spans.get(EXECUTABLE_LOAD_EVENT, [])  # the program store's own executables
 out = {"rc": rc, "wall": wall, "import": t_import,
        "trace": union(spans.get("/jax/core/compile/jaxpr_trace_duration", [])),
        "lower": union(spans.get("/jax/core/compile/jaxpr_to_mlir_module_duration", [])),
-       "compile": union(spans.get("/jax/core/compile/backend_compile_duration", [])),
-       "cache_load": durations.get("/jax/compilation_cache/cache_retrieval_time_sec", 0.0),
-       "n_compile": len(spans.get("/jax/core/compile/backend_compile_duration", [])),
-       "cache_hits": counts.get("/jax/compilation_cache/cache_hits", 0),
+       "compile": union(spans.get("/jax/core/compile/backend_compile_duration", []) + exe),
+       "cache_load": durations.get("/jax/compilation_cache/cache_retrieval_time_sec", 0.0)
+                     + sum(b - a for a, b in exe),
+       "n_compile": len(spans.get("/jax/core/compile/backend_compile_duration", [])) + len(exe),
+       "cache_hits": counts.get("/jax/compilation_cache/cache_hits", 0) + len(exe),
        "cache_misses": counts.get("/jax/compilation_cache/cache_misses", 0)}
 json.dump(out, open(sys.argv[1], "w"))
 sys.exit(rc)

@@ -56,7 +56,7 @@ from typing import Any, Callable
 import numpy as np
 
 __all__ = ["call", "prefetch", "keeping", "use_folder", "source_hash", "waited_seconds",
-           "EMITTERS"]
+           "EMITTERS", "EXECUTABLE_LOAD_EVENT"]
 
 #: XLA:CPU compile options of a kept program, by the ``emitters`` argument of :func:`call`.
 #: "elemental": XLA:CPU's elemental IR emitters instead of its newer MLIR fusion emitters,
@@ -509,6 +509,8 @@ def _machine() -> str:
 
 
 _MACHINE: str | None = None
+#: The ``jax.monitoring`` time span of loading a kept executable (:func:`_load_executable`).
+EXECUTABLE_LOAD_EVENT = "/flatspin_jax/programs/executable_load"
 
 
 def _executable_path(path: str) -> str:
@@ -533,10 +535,15 @@ def _load_executable(xpath):
     """(compiled executable, output tree) from its file, or None where it cannot be read
     or loaded (then the program is compiled again and the file rewritten)."""
     try:
+        from jax import monitoring
         from jax.experimental import serialize_executable
 
+        start = time.time()
         with open(xpath, "rb") as fh:
             data, in_tree, exe_tree, out_tree = pickle.load(fh)
-        return serialize_executable.deserialize_and_load(data, in_tree, exe_tree), out_tree
+        exe = serialize_executable.deserialize_and_load(data, in_tree, exe_tree)
+        # reported as JAX reports its cache's loads (experiments/bench_cli.py counts it)
+        monitoring.record_event_time_span(EXECUTABLE_LOAD_EVENT, start, time.time())
+        return exe, out_tree
     except Exception:
         return None

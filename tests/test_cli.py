@@ -201,8 +201,9 @@ def test_a_kept_program_is_found_again_by_a_new_process(tmp_path):
         return json.loads(proc.stdout), kept
 
     first, kept = simulate()
-    assert len(kept) == 1 and next(iter(kept)).startswith("program-simulate-")
+    # the exported program and its executable (programs.py)
+    assert len(kept) == 2 and all(k.startswith("program-simulate-") for k in kept)
     second, kept_again = simulate()
-    assert kept_again == kept  # read, not written again
+    assert kept_again == kept  # read (the executable loaded), not written again
     for key in ("motion", "t_sep", "t_w3_zero", "dE_max_final", "t_s"):
         assert second[key] == first[key], key  # the same program on the same inputs

@@ -211,12 +211,10 @@ def test_executables_load_in_another_process(tmp_path):
 
     x, y = np.arange(6.0), np.linspace(0.0, 1.0, 6)
     expect = [repr(float((x * y + 1.0).sum())), repr(float(x.sum()))]
-    first = run()  # compiles, writes both files
-    assert first[1:] == expect
+    first = run()  # compiles, writes both files (tests/test_cli.py: a second process
+    assert first[1:] == expect  # loads them and writes nothing)
     (exe,) = _executables(folder)
-    second = run()  # loads the executable
-    assert second == ["Compiled", *expect]
     exe.unlink()  # lost: the next process meets the program in JAX's cache
     assert run()[1:] == expect
-    fourth = run()  # whatever the third wrote loads and runs here
-    assert fourth == ["Compiled", *expect] and len(_executables(folder)) == 1
+    third = run()  # whatever the second wrote loads and runs here
+    assert third == ["Compiled", *expect] and len(_executables(folder)) == 1
