@@ -46,6 +46,7 @@ route a program through it (tests/test_layout.py).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import pickle
@@ -77,12 +78,18 @@ _LOADED: dict = {}
 _RAN: set = set()
 _LOCKS: dict = {}
 _LOCKS_LOCK = threading.Lock()
-#: Held while a thread traces or lowers a program (Python, under the GIL): threads that
-#: would trace side by side take turns instead, so that the first program traced starts
-#: compiling (outside the GIL) while the next is traced. Side by side, the GIL's turns had
-#: every program finish its tracing at about the same time, one core idle until then
-#: (measured on a cold design job, 2 cores: 1.1 cores busy over its first 10 s).
+#: Held while a thread traces or lowers a program it needs now (Python, under the GIL):
+#: such threads take turns instead of tracing side by side, so that the first program
+#: traced starts compiling (outside the GIL) while the next is traced. Side by side, the
+#: GIL's turns had every program finish its tracing at about the same time, one core idle
+#: until then (measured on a cold design job, 2 cores: 1.1 cores busy over its first 10 s;
+#: with the turns 65.5/64.8 -> 59.0/60.1 s). A :func:`prefetch` thread traces beside them
+#: without the lock: its program is needed later, and a caller that waited for it
+#: instead took longer (cold ``flatspin optimize --magnitude 16``: 11.4/11.7 s with
+#: prefetches in the turns, 10.9/10.6 s beside them; the design job the same within noise).
 _TRACING = threading.Lock()
+#: ``on`` in a :func:`prefetch` thread.
+_PREFETCHING = threading.local()
 #: Seconds each thread waited for a program that another thread was compiling.
 _WAITED: dict = {}
 
@@ -335,6 +342,7 @@ def prefetch(name: str, fun: Callable, *args,
         return None  # not kept, already compiled, or being compiled
 
     def run():
+        _PREFETCHING.on = True
         try:
             _call(name, fun, args, emitters, run=False)
         except Exception:  # the caller's own call reports it
@@ -380,7 +388,7 @@ def _prepare(path, fun, in_tree, static, specs, emitters) -> None:
     kind wrote one (:func:`_executable_path`), else the exported program (read from
     ``path`` or exported and written there) compiled here and its executable written.
     Exporting and lowering hold :data:`_TRACING` together (one thread's program goes on to
-    compile while the next is traced)."""
+    compile while the next is traced), except in a :func:`prefetch` thread."""
     import jax
 
     if path in _LOADED:
@@ -390,7 +398,7 @@ def _prepare(path, fun, in_tree, static, specs, emitters) -> None:
     if exe is not None:
         _LOADED[path] = exe
         return
-    with _TRACING:
+    with _TRACING if not getattr(_PREFETCHING, "on", False) else contextlib.nullcontext():
         got = _load(path) if os.path.exists(path) else None
         if got is None:
             try:
