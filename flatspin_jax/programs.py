@@ -76,6 +76,9 @@ _JITTED: dict = {}
 _LOADED: dict = {}
 #: The files whose program has run once in this process (compiled), and a lock per file.
 _RAN: set = set()
+#: The files whose program was loaded from its kept executable and has not run to the end
+#: yet: a first run is waited for, and one that fails is compiled again (_call).
+_UNTRIED: set = set()
 _LOCKS: dict = {}
 _LOCKS_LOCK = threading.Lock()
 #: Held while a thread traces or lowers a program it needs now (Python, under the GIL):
@@ -301,7 +304,7 @@ def _call(name, fun, args, emitters, *, run):
                 _RAN.discard(path)
                 _prepare(path, fun, in_tree, static, specs, emitters)
             if _LOADED[path] is not None and path not in _RAN:
-                if _is_compiled(_LOADED[path][0]):
+                if path in _UNTRIED or _is_compiled(_LOADED[path][0]):
                     _RAN.add(path)
                 else:
                     out = _run(path, leaves)
@@ -313,7 +316,38 @@ def _call(name, fun, args, emitters, *, run):
         return None
     if _LOADED[path] is None:
         return _jitted(fun)(*args)
+    if path in _UNTRIED:
+        # XLA:CPU resolves a loaded executable's kernels when it first runs: that run is
+        # waited for (outside the lock: another thread may run the program meanwhile),
+        # and a kept executable that cannot run is dropped and compiled again.
+        try:
+            out = _run(path, leaves)
+            _block(out)
+            _UNTRIED.discard(path)
+            return out
+        except Exception:
+            with _lock(path):
+                if path in _UNTRIED:  # the first thread to fail compiles it again
+                    _UNTRIED.discard(path)
+                    del _LOADED[path]
+                    _remove(_executable_path(path))
+                    _prepare(path, fun, in_tree, static, specs, emitters)
+            if _LOADED[path] is None:
+                return _jitted(fun)(*args)
     return _run(path, leaves)
+
+
+def _block(tree) -> None:
+    import jax
+
+    jax.block_until_ready(tree)
+
+
+def _remove(path: str) -> None:
+    try:
+        os.remove(path)
+    except OSError:
+        pass
 
 
 def _is_compiled(program) -> bool:
@@ -397,6 +431,7 @@ def _prepare(path, fun, in_tree, static, specs, emitters) -> None:
     exe = _load_executable(xpath) if os.path.exists(xpath) else None
     if exe is not None:
         _LOADED[path] = exe
+        _UNTRIED.add(path)
         return
     with _TRACING if not getattr(_PREFETCHING, "on", False) else contextlib.nullcontext():
         got = _load(path) if os.path.exists(path) else None

@@ -218,3 +218,32 @@ def test_executables_load_in_another_process(tmp_path):
     assert run()[1:] == expect
     third = run()  # whatever the second wrote loads and runs here
     assert third == ["Compiled", *expect] and len(_executables(folder)) == 1
+
+
+def test_an_executable_that_fails_its_first_run_is_compiled_again(store, monkeypatch):
+    # XLA:CPU resolves a loaded executable's kernels only when it first runs (a broken one
+    # fails there, "NOT_FOUND: Function ... not found"): that first run is waited for, and
+    # a failure drops the file and compiles the program again, with the right numbers.
+    x, y = np.arange(4.0), np.linspace(0.0, 1.0, 4)
+    programs.call("poly", _poly, x, y, 2)
+    (exe,) = _executables(store)
+    good = programs._load_executable
+
+    def broken(xpath):
+        _, out_tree = good(xpath)
+
+        def run(*leaves):
+            raise RuntimeError("NOT_FOUND: Function fusion not found")
+
+        return run, out_tree
+
+    monkeypatch.setattr(programs, "_LOADED", {})  # as a new process
+    monkeypatch.setattr(programs, "_load_executable", broken)
+    out = programs.call("poly", _poly, x, y, 2)
+    np.testing.assert_allclose(out["s"], x * y + 1.0, rtol=1e-15)
+    (run, _), = programs._LOADED.values()
+    assert isinstance(run, jax.stages.Compiled) and exe.exists()  # compiled and kept again
+    monkeypatch.setattr(programs, "_load_executable", good)
+    monkeypatch.setattr(programs, "_LOADED", {})
+    again = programs.call("poly", _poly, x, y, 2)
+    np.testing.assert_allclose(again["s"], x * y + 1.0, rtol=1e-15)
