@@ -11,8 +11,9 @@ program through two files in a folder: the first process traces and lowers it on
 it, with no tracing, lowering or cache lookup (a program reached through the lowered file
 and JAX's cache spent 0.05-0.4 s per program lowering it again and hashing it; measured
 on the warm design job, 2 cores: 2.3 s of its threads' time for the eleven programs). The
-executable file is per kind of machine (:func:`_machine`); where it is missing or cannot
-be loaded, the lowered program is compiled again and the executable rewritten.
+executable file is per kind of machine (:func:`_machine`); where it is missing, cannot be
+loaded or fails its first run, the lowered program is compiled again and the executable
+rewritten.
 
 By default no folder is set and :func:`call` is ``equinox.filter_jit`` of the function
 (arrays traced, every other leaf static), exactly what the library's modules did before
