@@ -237,7 +237,7 @@ def test_compass_judges_every_point_once(monkeypatch):
             self.code = np.full((1, n), FAST_RECOVERY)
 
     def fake_judge(conditions, torques, weights, required, worst, *, among_fast=False,
-                   classes_only=False, pad_to=None):
+                   classes_only=False, pad_to=None, program=None):
         T = np.asarray(torques)
         if not classes_only:  # the classes come first: every point reaches the cap here
             judged.append((T[:, :2].copy(), pad_to))
@@ -310,8 +310,15 @@ def test_classes_only_gives_the_full_runs_classes(paper_craft):
     np.testing.assert_array_equal(cls.t_second_min_w1, full.t_second_min_w1)
     assert np.isnan(cls.dE_max_final).all() and not cls.converged.any()
     assert (cls.n_steps <= full.n_steps).all() and cls.n_steps.sum() < full.n_steps.sum() / 3
+    # and so does running on another batch's program (tail_program: the robust search on
+    # the Monte-Carlo's), its bucket and lanes (64 here, against 128 of the default)
+    from flatspin_jax.batch.taylor import tail_program
+
+    cases, lanes = tail_program(2000)
+    shared = grid_evaluation(*args, t_end=200.0, pad_to=cases, lanes=lanes)
     for f in ("code", "t_sep", "dE_max_final", "t_w3_zero", "n_steps"):
         np.testing.assert_array_equal(getattr(padded, f), getattr(full, f))
+        np.testing.assert_array_equal(getattr(shared, f), getattr(full, f))
     with pytest.raises(ValueError, match="pad_to"):
         grid_evaluation(*args, t_end=200.0, pad_to=10)
     with pytest.raises(ValueError, match="classes_only"):

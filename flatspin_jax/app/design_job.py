@@ -443,7 +443,9 @@ def _robustness(craft, omega0, thruster, best, cfg, log, recommended_mc):
 
     samples = _mc_samples(craft, cfg, cfg.robust_samples, cfg.seed + 1)
     log(f"robust search: {cfg.robust_samples} Monte-Carlo samples per direction ...")
-    res = robust_thruster(craft, omega0, thruster, samples, best.tilt_deg, t_end=cfg.t_end_s)
+    # its larger engine batches on the program of the Monte-Carlos that follow
+    res = robust_thruster(craft, omega0, thruster, samples, best.tilt_deg, t_end=cfg.t_end_s,
+                          share_cases=cfg.mc_samples or None)
     rp = res["recommended"]
     nominal_design = {"tilt_deg": list(map(float, rp.x)), "dE_nominal": best.dE_max_final,
                       "dE_mean_fast": _f(rp.objective), "fast_fraction": float(rp.fraction)}

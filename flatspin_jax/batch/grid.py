@@ -82,7 +82,8 @@ def _rows(name, value, width):
 
 
 def grid_evaluation(craft, omega0, torque, *, t_end: float = 200.0,
-                    classes_only: bool = False, pad_to: int | None = None) -> GridEvaluation:
+                    classes_only: bool = False, pad_to: int | None = None,
+                    lanes: int | None = None) -> GridEvaluation:
     """Class, events and dE_max(inf) of the recoveries from ``omega0`` (..., 3) [rad/s]
     under the constant body torques ``torque`` (..., 3) [N m] (or (..., 2): equatorial,
     T3 = 0) over [0, ``t_end``] s, for ``craft`` a :class:`Spacecraft` (scalar leaves, or
@@ -98,7 +99,9 @@ def grid_evaluation(craft, omega0, torque, *, t_end: float = 200.0,
     ``t_sep`` as the full evaluation, the residual and later events NaN, in the same
     compiled program (a search that needs the residual of few of its candidates classifies
     them all first). ``pad_to``: run as a batch of that many cases would (its compiled
-    program; residual_batch), computing only the real ones.
+    program; residual_batch), computing only the real ones; ``lanes``: the engine's lanes
+    (default residual_batch's; with ``pad_to``, :func:`~flatspin_jax.batch.taylor.
+    tail_program` gives those of another batch's program, to share its compilation).
     Raises ValueError on components that are not 3 (2 for a torque), shapes that do not
     broadcast, an empty batch, non-finite values, an invalid craft (not A < B < C <=
     A + B) or a horizon that is not a positive number of seconds.
@@ -129,7 +132,8 @@ def grid_evaluation(craft, omega0, torque, *, t_end: float = 200.0,
     batch_craft = Spacecraft(*(np.ascontiguousarray(cols[:, j]) for j in range(3)))
     w0_arg = np.ascontiguousarray(np.broadcast_to(w0, shape + (3,)).reshape(n, 3))
     r = residual_batch(batch_craft, w0_arg, torques, t_end=t_end, t_cap=t_end,
-                       crossing_by=t_end, classes_only=classes_only, pad_to=pad_to)
+                       crossing_by=t_end, classes_only=classes_only, pad_to=pad_to,
+                       lanes=lanes)
 
     def back(v):
         return np.asarray(v).reshape(shape + np.shape(v)[1:])

@@ -153,7 +153,7 @@ from ..recovery.crossings import BISECTION_ITERS, dip_screen, first_root, hermit
 from . import tail as tail_sums
 
 __all__ = ["TaylorResult", "TaylorResidual", "classify_batch", "residual_batch",
-           "taylor_order", "batch_inputs", "half_plane", "DEFAULT_MAX_STEPS"]
+           "taylor_order", "batch_inputs", "half_plane", "tail_program", "DEFAULT_MAX_STEPS"]
 
 #: Default Taylor-step budget per case. The paper-craft zone map (T1 in [1, 40], T2 in
 #: [-40, 40] N m, 5 rpm, 200 s) needs at most a few thousand steps per cell (the divergent
@@ -1238,11 +1238,7 @@ def _run_batch(craft, omega0, torques, *, t_end, tol, order, dtype, lanes, refil
         # with 256; 46 cases 0.075 s with 128 against 0.071 s with 64).
         lanes = int(min(1024, max(64, size // 8)))
     elif lanes is None:
-        # The tail's lanes differ in length by 20x (a 3200 s horizon against 200 s) and
-        # the batch takes at least as many lock-step iterations as its longest lane:
-        # fewer lanes per case (measured on the recovering cells of a 64^2 map; and on
-        # 10^4 Monte-Carlo cases to 800 s: 4.8 s with 512 lanes, 5.3 s with 1024).
-        lanes = int(min(1024, max(64, (size // 2) // 16)))
+        lanes = _tail_lanes(size)
     kw = dict(order=order, tol=float(tol), lanes=int(max(1, min(lanes, size))),
               refill_every=int(refill_every), max_iters=int(max_iters),
               max_steps=int(max_steps))
@@ -1405,6 +1401,23 @@ def _schedule(m, w0, schedule):
     key2 = m[:, 1] * sgn
     key3 = np.sqrt(np.sum(m.astype(np.float64) ** 2, axis=1))
     return np.lexsort((-key3, -key2)).astype(np.int64)
+
+
+def _tail_lanes(size: int) -> int:
+    """The default lanes of a tail run (several horizons) whose queue bucket is ``size``.
+    The tail's lanes differ in length by 20x (a 3200 s horizon against 200 s) and the
+    batch takes at least as many lock-step iterations as its longest lane: fewer lanes per
+    case (measured on the recovering cells of a 64^2 map; and on 10^4 Monte-Carlo cases to
+    800 s: 4.8 s with 512 lanes, 5.3 s with 1024)."""
+    return int(min(1024, max(64, (size // 2) // 16)))
+
+
+def tail_program(n: int) -> tuple[int, int]:
+    """(cases, lanes) of the compiled program that a one-device :func:`residual_batch` of
+    ``n`` cases with several horizons runs on: a fixed-horizon batch of at most ``n``
+    cases passed ``pad_to=cases, lanes=lanes`` runs on the same program (e.g. the design
+    job's robust search and the Monte-Carlo after it share one compilation)."""
+    return int(n), _tail_lanes(_bucket(int(n)))
 
 
 #: Smallest queue bucket per device (:func:`_bucket`).

@@ -244,7 +244,7 @@ class RobustPoint(NamedTuple):
 
 
 def judge(conditions, torques, weights, required, worst, *, among_fast=False,
-          classes_only=False, pad_to=None):
+          classes_only=False, pad_to=None, program=None):
     """Score the torques [N m], (N, 3) shared by every condition or (c, N, 3) per
     condition, under ``conditions`` = (inertia (c, 3) [kg m^2], omega0 (c, 3) [rad/s],
     t_end [s]) for K searches at once: ``weights`` (K, c), ``required`` (K, c) bool,
@@ -255,12 +255,17 @@ def judge(conditions, torques, weights, required, worst, *, among_fast=False,
     engine (all conditions x torques in one batch). ``classes_only``: the fractions alone
     (the lanes stop at their crossings, grid_evaluation), the objective inf. ``pad_to``:
     the engine runs as for that many torques (its compiled program for that batch size;
-    only the real ones are computed)."""
+    only the real ones are computed). ``program``: None or (cases, lanes) of another
+    engine batch (:func:`~flatspin_jax.batch.taylor.tail_program`): a batch of at most
+    that many cases runs on that batch's compiled program instead."""
     inertia, omega0, t_end = conditions
     T = np.asarray(torques, float)
+    cases = None if pad_to is None else len(inertia) * int(pad_to)
+    lanes = None
+    if program is not None and (cases or len(inertia) * T.shape[-2]) <= program[0]:
+        cases, lanes = program
     ev = grid_evaluation(inertia[:, None, :], omega0[:, None, :], T if T.ndim == 3 else T[None],
-                         t_end=t_end, classes_only=classes_only,
-                         pad_to=None if pad_to is None else len(inertia) * int(pad_to))
+                         t_end=t_end, classes_only=classes_only, pad_to=cases, lanes=lanes)
     dE, fast = ev.dE_max_final, ev.fast
     w = np.asarray(weights, float)[:, :, None]
     req = np.asarray(required, bool)[:, :, None]
@@ -299,7 +304,8 @@ def _compass_directions(p: int) -> np.ndarray:
 
 def robust_compass(conditions, torque_of: Callable, project: Callable, starts, weights,
                    required, worst, *, step: float = 2.0, min_step: float = 0.02,
-                   fraction_cap=None, among_fast: bool = False) -> list[RobustPoint]:
+                   fraction_cap=None, among_fast: bool = False,
+                   program=None) -> list[RobustPoint]:
     """The robust search (used by the design job and :func:`robust_search`): K searches
     side by side, each maximising first the fraction of its required conditions with a
     fast recovery, then minimising its objective (weighted mean, or max where ``worst``,
@@ -318,7 +324,8 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
     judgement.
     ``torque_of(xs (N, p))`` gives the torques [N m], (N, 3) or (c, N, 3) per condition
     (as :func:`judge` takes them), and ``project(xs) -> xs`` (the feasible set: a box, a
-    cone) acts on numpy rows.
+    cone) acts on numpy rows. ``program``: the rounds' larger batches run on another
+    batch's compiled engine program (:func:`judge`).
 
     Why derivative-free: fast in every sample has no smooth margin cheap enough here,
     and the objective has kinks where a sample changes class or the worst sample changes
@@ -350,10 +357,11 @@ def robust_compass(conditions, torque_of: Callable, project: Callable, starts, w
 
     def judge_batch(xs, rows, classes_only):  # one engine batch (_COMPASS_SMALL_BATCH)
         n, d = len(xs), len(dirs)
-        size = _COMPASS_SMALL_BATCH if n <= _COMPASS_SMALL_BATCH else -(-n // d) * d
+        small = n <= _COMPASS_SMALL_BATCH
+        size = _COMPASS_SMALL_BATCH if small else -(-n // d) * d
         return judge(conditions, torque_of(np.asarray(xs)), weights[rows], required[rows],
                      worst[rows], among_fast=among_fast, classes_only=classes_only,
-                     pad_to=size)
+                     pad_to=size, program=None if small else program)
 
     while np.any(h >= min_step):
         active = np.flatnonzero(h >= min_step)
@@ -526,7 +534,8 @@ def _cone_projection(tilts, half_angle):
 
 def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_tilt_deg, *,
                     t_end=200.0, n_grid: int = 7, step_deg: float = 2.0,
-                    tol_deg: float = 0.5, p_tol: float | None = None) -> dict:
+                    tol_deg: float = 0.5, p_tol: float | None = None,
+                    share_cases: int | None = None) -> dict:
     """The robust thruster tilt [deg] (the design job's), judged over the Monte-Carlo
     ``samples`` (:class:`~.monte_carlo.MonteCarloSamples`: inertias, nutation amplitude and
     phase, thrust error, misalignment; every tilt under the same samples, so that tilts
@@ -546,8 +555,13 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_ti
     the grid - ``p_tol``), "nominal": :class:`~flatspin_jax.batch.grid.GridEvaluation` of
     the robust tilt at the nominal craft and state}; the points' ``dE`` / ``fast`` /
     ``code`` are per sample and their ``objective`` the mean dE_max(inf) over the fast
-    samples (inf where none is fast).
+    samples (inf where none is fast). ``share_cases``: the number of cases of a later
+    multi-horizon engine batch (the design job's Monte-Carlo of 10^4 samples): the
+    search's larger batches run on that batch's compiled program
+    (:func:`~flatspin_jax.batch.taylor.tail_program`, the same lanes as their own), so the
+    two share one compilation (cold, one engine compile less on the job's main line).
     """
+    from ..batch.taylor import tail_program
     from .monte_carlo import P_FAST_TOLERANCE, robustness_keys, sample_torques
     from .thruster import Placement, cone_deg, cone_grid, placement_directions, placement_torques
 
@@ -580,9 +594,12 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_ti
     # one batch compiled a bucket of its own: 3-5 s on 2 cores).
     per = len(_compass_directions(2))
 
+    program = None if share_cases is None else tail_program(share_cases)
+
     def judged(tilts, classes_only):  # in engine batches as for ``per`` tilts
         parts = [judge(cond, torque_of(tilts[i:i + per]), weights, required, worst,
-                       among_fast=True, classes_only=classes_only, pad_to=per)
+                       among_fast=True, classes_only=classes_only, pad_to=per,
+                       program=program)
                  for i in range(0, len(tilts), per)]
         fr, ob = (np.concatenate([q[j] for q in parts], axis=1)[0] for j in (0, 1))
         return fr, ob, parts[0][2]
@@ -606,7 +623,7 @@ def robust_thruster(craft: Spacecraft, omega0, thruster, samples, recommended_ti
     start = grid[int(np.lexsort((key_o, key_f))[0])]
     (pt,) = robust_compass(cond, torque_of, project, start[None], weights, required, worst,
                            step=step_deg, min_step=tol_deg, fraction_cap=cap,
-                           among_fast=True)
+                           among_fast=True, program=program)
     nominal = grid_evaluation(craft, omega0, placement_torques(place, pt.x[None]),
                               t_end=t_end).take(0)
     return {"recommended": rec_pt, "robust": pt, "best_fraction": max(best_frac, pt.fraction),
