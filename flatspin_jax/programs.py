@@ -330,9 +330,8 @@ def _call(name, fun, args, emitters, *, run):
             with _lock(path):
                 if path in _UNTRIED:  # the first thread to fail compiles it again
                     _UNTRIED.discard(path)
-                    del _LOADED[path]
                     _remove(_executable_path(path))
-                    _prepare(path, fun, in_tree, static, specs, emitters)
+                    _prepare(path, fun, in_tree, static, specs, emitters, again=True)
             if _LOADED[path] is None:
                 return _jitted(fun)(*args)
     return _run(path, leaves)
@@ -417,19 +416,21 @@ def _lock(path: str) -> threading.Lock:
         return _LOCKS.setdefault(path, threading.Lock())
 
 
-def _prepare(path, fun, in_tree, static, specs, emitters) -> None:
+def _prepare(path, fun, in_tree, static, specs, emitters, again=False) -> None:
     """Load, or export and compile, the program of ``path`` into ``_LOADED`` (None: not
     exportable): its compiled executable from the file beside it where a machine of this
     kind wrote one (:func:`_executable_path`), else the exported program (read from
     ``path`` or exported and written there) compiled here and its executable written.
     Exporting and lowering hold :data:`_TRACING` together (one thread's program goes on to
-    compile while the next is traced), except in a :func:`prefetch` thread."""
+    compile while the next is traced), except in a :func:`prefetch` thread. ``again``: a
+    loaded program is replaced (its entry stays usable meanwhile) and its executable file
+    is not read."""
     import jax
 
-    if path in _LOADED:
+    if path in _LOADED and not again:
         return
     xpath = _executable_path(path)
-    exe = _load_executable(xpath) if os.path.exists(xpath) else None
+    exe = _load_executable(xpath) if os.path.exists(xpath) and not again else None
     if exe is not None:
         _LOADED[path] = exe
         _UNTRIED.add(path)

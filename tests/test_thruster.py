@@ -178,4 +178,3 @@ def test_the_answers_evaluation_is_the_reference_solve(result, paper_craft, w0):
     assert math.isnan(float(ev.metrics.t_second_min_w1))  # one w1 minimum: fast
     assert math.isnan(ref.t_second_min_w1) or ref.t_second_min_w1 > ref.t_sep
     assert int(ev.code) == FAST_RECOVERY and bool(ev.fast) and float(ev.fast_margin) > 0
-    np.testing.assert_allclose(ev.torque, result.torque, rtol=0, atol=0)

@@ -54,7 +54,6 @@ decaying by 0.96; the same optimum (tilt -5.80, +0.00 deg, dE_max(inf) 1.1251 N 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import NamedTuple
 
@@ -66,9 +65,8 @@ import numpy as np
 from ..batch.grid import GridEvaluation, grid_evaluation
 from ..physics.body import Spacecraft
 from ..physics.torque import Face, Thruster, project_to_cone
-from ..recovery.classify import MOTION_NAMES, is_fast, motion_code
-from ..recovery.evaluate import Evaluation, as_inertia
-from ..recovery.events import RecoveryMetrics
+from ..recovery.classify import MOTION_NAMES
+from ..recovery.evaluate import Evaluation, as_inertia, evaluation_with_margins, margin_outputs
 from ..recovery.margins import recovery_margins
 from .adam import FORWARD, AdamOptions, evaluate_loss, forward_grad, prefetch_step, projected_adam
 
@@ -307,11 +305,8 @@ def final_evaluation(placement: Placement, xs, data, options: AdamOptions,
     padded = np.concatenate([xs, np.repeat(xs[:1], lanes - n, axis=0)])
     _, aux = evaluate_loss(thruster_loss, padded, project_placement, None, data,
                            options=options)
-    aux = jax.tree.map(lambda v: v[:n], aux)
-    return Evaluation(metrics=RecoveryMetrics(**aux["metrics"]),
-                      fast_margin=aux["fast_margin"], w1_first_min=aux["w1_first_min"],
-                      t_fast_margin=aux["t_fast_margin"], code=aux["code"],
-                      fast=aux["fast"], torque=placement_torques(placement, xs))
+    return evaluation_with_margins(jax.tree.map(lambda v: v[:n], aux),
+                                   placement_torques(placement, xs))
 
 
 def grid_placements(craft, omega0, placement: Placement, xs, t_end) -> GridEvaluation:
@@ -369,13 +364,7 @@ def thruster_loss(x, lane, data):
                          data["placement"].torque(x), t_end=data["t_end"], options=FORWARD)
     deficit = jnp.maximum(0.0, data["delta"] - m.fast_margin)
     value = m.metrics.dE_max_final / data["dE_ref"] + _PENALTY_MU * deficit / data["m_ref"]
-    # what final_evaluation reads: the recovery evaluator's fields with margins
-    aux = {"metrics": {f.name: getattr(m.metrics, f.name)
-                       for f in dataclasses.fields(m.metrics)},
-           "fast_margin": m.fast_margin, "w1_first_min": m.w1_first_min,
-           "t_fast_margin": m.t_fast_margin, "code": motion_code(m.metrics),
-           "fast": is_fast(m.metrics)}
-    return value, aux
+    return value, margin_outputs(m)  # what final_evaluation reads
 
 
 def project_placement(x, lane, data):

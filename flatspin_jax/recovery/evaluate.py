@@ -43,7 +43,7 @@ from .margins import recovery_margins
 from .simulate import SolverOptions, dynamic_scalar, simulate
 
 __all__ = ["BUCKETS", "EVALUATION_OPTIONS", "EVENT_FIELDS", "Evaluation", "evaluate",
-           "map_padded", "as_inertia"]
+           "map_padded", "as_inertia", "margin_outputs", "evaluation_with_margins"]
 
 #: Padded batch sizes: every batch runs in chunks of 32 lanes. One size, because each size
 #: is a compilation of its own (5-9 s on 2 cores, about the same for 4, 32 or 64 lanes)
@@ -157,14 +157,38 @@ def _sampled(craft, omega0, torque, t_end, options, samples):
     return m, (w, jnp.where(found[:, None], w_ev, jnp.nan))
 
 
+def margin_outputs(mg) -> dict:
+    """The per-case outputs of an evaluation with margins, from the
+    :class:`~.margins.RecoveryMargins` ``mg`` of one case (jax): {"metrics": the fields of
+    its metrics, "fast_margin", "w1_first_min", "t_fast_margin", "code", "fast"}, plain
+    containers (a program may return them); :func:`evaluation_with_margins` makes the
+    :class:`Evaluation` of a batch of them."""
+    m = mg.metrics
+    return {"metrics": {f.name: getattr(m, f.name) for f in dataclasses.fields(m)},
+            "fast_margin": mg.fast_margin, "w1_first_min": mg.w1_first_min,
+            "t_fast_margin": mg.t_fast_margin, "code": motion_code(m), "fast": is_fast(m)}
+
+
+def evaluation_with_margins(outputs: dict, torque) -> Evaluation:
+    """The :class:`Evaluation` of a batch of :func:`margin_outputs` (numpy leaves with the
+    batch's shape) at the torques ``torque`` (..., 3) [N m]."""
+    return Evaluation(metrics=RecoveryMetrics(**outputs["metrics"]),
+                      fast_margin=outputs["fast_margin"],
+                      w1_first_min=outputs["w1_first_min"],
+                      t_fast_margin=outputs["t_fast_margin"], code=outputs["code"],
+                      fast=outputs["fast"], torque=np.asarray(torque))
+
+
 def _kernel(batch, t_end, options, margins, samples):
     def one(inertia, omega0, torque):
         craft = Spacecraft(inertia[0], inertia[1], inertia[2])
         extra = sampled = None
         if margins:
-            mg = recovery_margins(craft, omega0, torque, t_end=t_end, options=options)
-            m, extra = mg.metrics, (mg.fast_margin, mg.w1_first_min, mg.t_fast_margin)
-        elif samples:
+            out = margin_outputs(recovery_margins(craft, omega0, torque, t_end=t_end,
+                                                  options=options))
+            extra = (out["fast_margin"], out["w1_first_min"], out["t_fast_margin"])
+            return out["metrics"], extra, sampled, out["code"], out["fast"]
+        if samples:
             m, sampled = _sampled(craft, omega0, torque, t_end, options, samples)
         else:
             m = recovery_metrics(craft, omega0, torque, t_end=t_end, options=options)
