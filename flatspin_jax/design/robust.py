@@ -286,7 +286,7 @@ def judge(conditions, torques, weights, required, worst, *, among_fast=False,
 #: would be (``pad_to``: only the real ones run): x 256 Monte-Carlo samples that stays in
 #: the engine's smallest size bucket (batch/taylor.py), which the job's other grids have
 #: compiled already; a larger round as a multiple of the compass's moves (one more bucket,
-#: shared by every full round).
+#: shared by every full round; with ``program``, that other batch's).
 _COMPASS_SMALL_BATCH = 3
 
 
