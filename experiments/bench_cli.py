@@ -114,6 +114,38 @@ def run_case(argv, cache_home, out_dir):
     return r
 
 
+def machine_speed() -> dict:
+    """Seconds of two fixed workloads on this machine, the best of three, printed above the
+    table so that tables taken on different machines can be compared (these machines are
+    shared and differ: a machine that takes 3x as long here takes about 3x as long for
+    every case): a pure-Python loop of 10^7 additions (the interpreter: tracing, the
+    job's own Python) and 20 numpy float64 multiply-adds over 10^6 elements (the FPU and
+    memory)."""
+    import numpy as np
+
+    def best(f):
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            f()
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    def python_loop():
+        s = 0
+        for i in range(10_000_000):
+            s += i
+
+    x = np.linspace(0.0, 1.0, 1_000_000)
+
+    def numpy_fma():
+        y = np.zeros_like(x)
+        for _ in range(20):
+            y = y * x + x
+
+    return {"python_loop_s": best(python_loop), "numpy_s": best(numpy_fma)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", help="table file (default experiments/results/"
@@ -151,6 +183,7 @@ def main(argv=None) -> int:
                                   os.path.join(work, f"plan{k + 1}"), "--json"], True, 60.0)
               for k, c in enumerate(crafts)]
     cases = [c for c in cases if c[0].split()[0] in args.cases]
+    speed = machine_speed()
     rows = []
     home = None
     for label, cmd, cold, target in cases:
@@ -172,6 +205,9 @@ def main(argv=None) -> int:
     lines = [f"flatspin CLI timings, {os.cpu_count()} CPUs visible, "
              f"{time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}"
              + (" (design without the Pareto front)" if args.quick else ""),
+             f"machine: Python loop of 10^7 additions {speed['python_loop_s']:.2f} s, numpy "
+             f"20 multiply-adds over 10^6 float64 {speed['numpy_s']:.3f} s (best of 3; "
+             "compare tables of different machines by these)",
              "seconds; compile includes loading from the persistent cache (load); rest = "
              "wall - import - trace - lower - compile; load1 = 1-min load average before",
              "(flatspin design runs two threads: one thread's tracing overlaps the other's "

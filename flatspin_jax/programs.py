@@ -68,7 +68,14 @@ __all__ = ["call", "prefetch", "keeping", "use_folder", "source_hash", "waited_s
 #: at the optimum, itself ~0, to 2e-6). "fusion":
 #: XLA's default, for the Taylor engine, whose lock-step loop runs 1.6x faster with it (the
 #: 256^2 zone map 0.62 against 1.01 s, the 10^4 Monte-Carlo tails 3.0 against 4.6 s).
-EMITTERS = {"elemental": {"xla_cpu_use_fusion_emitters": False}, "fusion": {}}
+#: Both with 512-bit vectors where the host has them (XLA:CPU prefers 256 by default;
+#: LLVM uses no wider vectors than the host's): every lane-parallel loop is compute-bound,
+#: measured on an AVX-512 host (2 cores) with the design job's programs on their own
+#: inputs, outputs bit for bit the same: the Monte-Carlo's engine program 0.122 -> 0.092 s,
+#: the grids' 0.41 -> 0.36 s, the burn search's Adam step 0.27 -> 0.17 s, the burn kernel
+#: 0.49 -> 0.41 s; compile times within +-10 %.
+_WIDE = {"xla_cpu_prefer_vector_width": 512}
+EMITTERS = {"elemental": {"xla_cpu_use_fusion_emitters": False, **_WIDE}, "fusion": _WIDE}
 
 _FOLDER: str | None = None
 _SOURCE_HASH: str | None = None
@@ -462,8 +469,13 @@ def _lower(exp, emitters, specs, xpath, attempt):
     def program(*leaves):
         return exp.call(*leaves)
 
-    stem = os.path.basename(xpath)[:-len(".bin")].replace("-", "_")
-    program.__name__ = program.__qualname__ = f"flatspin_{stem}{attempt}"
+    # The name: the program's and a hash of its file's. It is written into the op_name of
+    # every HLO instruction (28k in the thruster search's step), so it is kept short:
+    # "flatspin_" + the whole file stem made the kept executables 27 % larger (7.5 against
+    # 5.5 MB, measured; loading 4 % slower).
+    stem = os.path.basename(xpath)[:-len(".bin")]
+    tag = hashlib.sha256(stem.encode()).hexdigest()[:12]
+    program.__name__ = program.__qualname__ = f"{stem.split('-')[1]}_{tag}{attempt}"
     jitted = jax.jit(program, compiler_options=EMITTERS[emitters] or None)
     try:
         return jitted, jitted.lower(*specs)
@@ -476,10 +488,10 @@ def _compile(lowered, exp, out_tree, emitters, specs, xpath):
     executable written to ``xpath``. XLA:CPU cannot serialise an executable that JAX's
     persistent cache loaded (its kernels are not kept: in a second process it fails with
     "NOT_FOUND: Function ... not found"), so the program is compiled under a name of its
-    own, the file's (the cache key holds the module's name): only a process that compiled
-    it would find it in JAX's cache, and one that does (its executable file lost)
-    compiles it once more under another name rather than keep a copy that cannot be
-    loaded."""
+    own, made from its file's (the cache key holds the module's name): only a process that
+    compiled it would find it in JAX's cache, and one that does (its executable file
+    lost) compiles it once more under another name rather than keep a copy that cannot
+    be loaded."""
     for attempt in ("", "_again"):
         if attempt:
             with _TRACING:
