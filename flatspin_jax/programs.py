@@ -16,9 +16,9 @@ loaded or fails its first run, the lowered program is compiled again and the exe
 rewritten.
 
 By default no folder is set and :func:`call` is ``equinox.filter_jit`` of the function
-(arrays traced, every other leaf static), exactly what the library's modules did before
-routing their large programs through it: the library changes no behaviour and flips no
-global setting. A command that owns its process sets a folder with :func:`use_folder`
+(arrays traced, every other leaf static), compiled with the same XLA options as a kept
+program (:data:`EMITTERS`, options of that one compilation): the library flips no global
+setting. A command that owns its process sets a folder with :func:`use_folder`
 (the command line does, beside the compilation cache; ``--no-cache`` or
 ``FLATSPIN_NO_CACHE=1`` turns both off).
 
@@ -60,7 +60,7 @@ import numpy as np
 __all__ = ["call", "prefetch", "keeping", "use_folder", "source_hash", "waited_seconds",
            "EMITTERS", "EXECUTABLE_LOAD_EVENT"]
 
-#: XLA:CPU compile options of a kept program, by the ``emitters`` argument of :func:`call`.
+#: XLA:CPU compile options of a program of :func:`call` (kept or not), by its ``emitters``.
 #: "elemental": XLA:CPU's elemental IR emitters instead of its newer MLIR fusion emitters,
 #: for the diffrax programs (the solves, the Adam steps, the Jacobians): measured on a cold
 #: ``flatspin design`` (2 cores), 125 -> 112 s of CPU time and 76 -> 69 s of wall, the warm
@@ -135,12 +135,15 @@ def source_hash() -> str:
     return _SOURCE_HASH
 
 
-def _jitted(fun: Callable) -> Callable:
-    if fun not in _JITTED:
+def _jitted(fun: Callable, emitters: str) -> Callable:
+    """``equinox.filter_jit(fun)`` compiled with the XLA options ``EMITTERS[emitters]``:
+    a program compiles the same way with and without a folder."""
+    key = (fun, emitters)
+    if key not in _JITTED:
         import equinox as eqx
 
-        _JITTED[fun] = eqx.filter_jit(fun)
-    return _JITTED[fun]
+        _JITTED[key] = eqx.filter_jit(fun, compiler_options=EMITTERS[emitters] or None)
+    return _JITTED[key]
 
 
 def _describe(leaf: Any) -> str | None:
@@ -280,8 +283,8 @@ def call(name: str, fun: Callable, *args, emitters: str = "elemental"):
     is set (module docstring), compiled with the XLA options ``EMITTERS[emitters]``.
     ``name`` names the program in its file name; the key holds ``fun`` and the arguments'
     structure, so one name may serve several functions. Where no folder is set (the
-    default, and every library use), this is ``equinox.filter_jit(fun)(*args)`` with
-    XLA's default options."""
+    default, and every library use), this is ``equinox.filter_jit(fun)(*args)`` with the
+    same options."""
     return _call(name, fun, args, emitters, run=True)
 
 
@@ -292,10 +295,10 @@ def _call(name, fun, args, emitters, *, run):
     if emitters not in EMITTERS:
         raise ValueError(f"emitters must be one of {sorted(EMITTERS)}, got {emitters!r}")
     if _FOLDER is None:
-        return _jitted(fun)(*args) if run else None
+        return _jitted(fun, emitters)(*args) if run else None
     path, leaves, in_tree, static, specs = _place(name, fun, args, emitters)
     if path is None:
-        return _jitted(fun)(*args) if run else None
+        return _jitted(fun, emitters)(*args) if run else None
     if path not in _LOADED or path not in _RAN:
         # One thread loads, or exports and compiles, a program; a thread that needs the
         # same program meanwhile waits for it instead of compiling it a second time (the
@@ -323,7 +326,7 @@ def _call(name, fun, args, emitters, *, run):
     if not run:
         return None
     if _LOADED[path] is None:
-        return _jitted(fun)(*args)
+        return _jitted(fun, emitters)(*args)
     if path in _UNTRIED:
         # XLA:CPU resolves a loaded executable's kernels when it first runs: that run is
         # waited for (outside the lock: another thread may run the program meanwhile),
@@ -340,7 +343,7 @@ def _call(name, fun, args, emitters, *, run):
                     _remove(_executable_path(path))
                     _prepare(path, fun, in_tree, static, specs, emitters, again=True)
             if _LOADED[path] is None:
-                return _jitted(fun)(*args)
+                return _jitted(fun, emitters)(*args)
     return _run(path, leaves)
 
 
