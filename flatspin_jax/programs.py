@@ -142,7 +142,7 @@ def _jitted(fun: Callable, emitters: str) -> Callable:
     if key not in _JITTED:
         import equinox as eqx
 
-        _JITTED[key] = eqx.filter_jit(fun, compiler_options=EMITTERS[emitters] or None)
+        _JITTED[key] = eqx.filter_jit(fun, compiler_options=EMITTERS[emitters])
     return _JITTED[key]
 
 
@@ -456,7 +456,7 @@ def _prepare(path, fun, in_tree, static, specs, emitters, again=False) -> None:
             # An output tree that does not survive pickling: used in this process only.
             if not _store(path, *got):
                 _LOADED[path] = (jax.jit(got[0].call,
-                                         compiler_options=EMITTERS[emitters] or None), got[1])
+                                         compiler_options=EMITTERS[emitters]), got[1])
                 return
         exp, out_tree = got
         lowered = _lower(exp, emitters, specs, xpath, "")
@@ -479,7 +479,7 @@ def _lower(exp, emitters, specs, xpath, attempt):
     stem = os.path.basename(xpath)[:-len(".bin")]
     tag = hashlib.sha256(stem.encode()).hexdigest()[:12]
     program.__name__ = program.__qualname__ = f"{stem.split('-')[1]}_{tag}{attempt}"
-    jitted = jax.jit(program, compiler_options=EMITTERS[emitters] or None)
+    jitted = jax.jit(program, compiler_options=EMITTERS[emitters])
     try:
         return jitted, jitted.lower(*specs)
     except Exception:
