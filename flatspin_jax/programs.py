@@ -58,7 +58,7 @@ from typing import Any, Callable
 import numpy as np
 
 __all__ = ["call", "prefetch", "keeping", "use_folder", "source_hash", "waited_seconds",
-           "EMITTERS", "EXECUTABLE_LOAD_EVENT"]
+           "device_array", "EMITTERS", "EXECUTABLE_LOAD_EVENT"]
 
 #: XLA:CPU compile options of a program of :func:`call` (kept or not), by its ``emitters``.
 #: "elemental": XLA:CPU's elemental IR emitters instead of its newer MLIR fusion emitters,
@@ -144,6 +144,26 @@ def _jitted(fun: Callable, emitters: str) -> Callable:
 
         _JITTED[key] = eqx.filter_jit(fun, compiler_options=EMITTERS[emitters])
     return _JITTED[key]
+
+
+def device_array(x, dtype=None):
+    """``jnp.asarray(x, dtype)`` without compiling a program for it: host values (Python
+    numbers, lists, numpy arrays) are converted by numpy and placed by ``jax.device_put``
+    (which, like ``jnp.asarray``, keeps float64 only under ``jax_enable_x64``); JAX arrays
+    and traced values go through ``jnp.asarray``. Why: in jax 0.10 ``jnp.asarray`` of host
+    values, like every eager ``jnp`` operation, compiles a small program per shape and
+    dtype, which costs 20-40 ms even when JAX's persistent cache has it (measured in a warm
+    ``flatspin design``, 2 cores: 94 such programs, 2.6 s of its threads' time)."""
+    import jax
+    import jax.numpy as jnp
+
+    if isinstance(x, (jax.Array, jax.core.Tracer)):
+        return jnp.asarray(x, dtype)
+    try:
+        host = np.asarray(x, dtype=dtype)
+    except TypeError:  # e.g. a list holding traced values: jnp builds it
+        return jnp.asarray(x, dtype)
+    return jax.device_put(host)
 
 
 def _describe(leaf: Any) -> str | None:

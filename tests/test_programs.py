@@ -247,3 +247,47 @@ def test_an_executable_that_fails_its_first_run_is_compiled_again(store, monkeyp
     monkeypatch.setattr(programs, "_LOADED", {})
     again = programs.call("poly", _poly, x, y, 2)
     np.testing.assert_allclose(again["s"], x * y + 1.0, rtol=1e-15)
+
+
+def _compiles(fn):
+    """How many XLA compilations (or persistent-cache loads) ``fn()`` started."""
+    from jax import monitoring
+
+    seen = []
+
+    def count(event, duration, **_):
+        if event == "/jax/core/compile/backend_compile_duration":
+            seen.append(duration)
+
+    monitoring.register_event_duration_secs_listener(count)
+    try:
+        fn()
+    finally:
+        monitoring.unregister_event_duration_listener(count)
+    return len(seen)
+
+
+def test_device_array_is_jnp_asarray_without_a_program():
+    import jax.numpy as jnp
+
+    # shapes no other test has converted: jnp.asarray would compile one program each
+    cases = [(2.5, None), (7, jnp.float64), ([1.0, 2.0, 3.0, 4.0, 5.0], None),
+             (np.arange(13.0), jnp.float64), (np.arange(6).reshape(2, 3), jnp.float64)]
+    for value, dtype in cases:
+        got = []
+        assert _compiles(lambda: got.append(programs.device_array(value, dtype))) == 0
+        want = jnp.asarray(value, dtype)
+        assert got[0].dtype == want.dtype and got[0].shape == want.shape
+        assert not got[0].weak_type and not got[0].committed
+        np.testing.assert_array_equal(np.asarray(got[0]), np.asarray(want))
+    # traced values (alone or in a list) go through jnp.asarray
+    f = jax.jit(lambda x: programs.device_array([x, 0.0], jnp.float64))
+    np.testing.assert_array_equal(np.asarray(f(3.0)), [3.0, 0.0])
+
+
+def test_building_the_papers_craft_and_state_compiles_nothing():
+    # Built from host numbers in numpy: no compiled program per operation
+    # (programs.device_array).
+    n = _compiles(lambda: (Spacecraft(210.0, 310.0, 410.0), flat_spin(spin_rpm=4.5),
+                           flat_spin(spin_rad_s=0.3, axis=-1)))
+    assert n == 0

@@ -190,7 +190,6 @@ class _Log:
 
 def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dict:
     """Run the design job (module docstring) and write its figures to ``out_dir``."""
-    import jax.numpy as jnp
 
     from ..analytic.minor_axis import critical_torque
     from ..design.sensitivity import top_sensitivities
@@ -210,12 +209,12 @@ def run_design(cfg: DesignConfig, out_dir: str, *, progress: bool = True) -> dic
 
     t_star, u_star = critical_torque(craft, omega0)
     T0 = thruster.torque()
-    report["critical"] = {"T1_star": _f(t_star), "u_star_deg": _f(jnp.degrees(u_star)),
+    report["critical"] = {"T1_star": _f(t_star), "u_star_deg": _f(np.degrees(float(u_star))),
                           "thruster_torque_magnitude_max": _f(
                               cfg.force_n * np.linalg.norm(cfg.position_m))}
     report["nominal"] = {"direction": _vec(thruster.direction()), "torque": _vec(T0)}
     log(f"T1* = {float(t_star):.3f} N m; nominal thruster torque |T| = "
-        f"{float(jnp.linalg.norm(T0)):.3f} N m")
+        f"{float(np.linalg.norm(np.asarray(T0))):.3f} N m")
 
     # The least-propellant search, the landscape and the Pareto front do not depend on
     # the recommended direction: they run in a second thread beside the main line of
@@ -324,14 +323,12 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
     ``report``; ``recommended_mc()`` waits for the side thread's Monte-Carlo of the
     recommended direction). The sensitivities run here rather than beside: the side
     thread's steps take ~1 s longer than these (measured, warm)."""
-    import jax
-    import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
     from ..design.burn import burn_trajectory, evaluate_burns
     from ..design.sensitivity import prefetch_thruster_sensitivity, thruster_sensitivity_table
     from ..design.thruster import thruster_search
-    from ..physics.body import coast_nutation_angle, delta_E_max
+    from ..physics.torque import torque_polar_angles
     from ..physics.units import rpm_to_rad_s
     from . import plots
 
@@ -346,14 +343,15 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
     # Not earlier: tracing takes turns (programs.py), and the searches' programs come first.
     prefetch_thruster_sensitivity(craft, rpm_to_rad_s(abs(cfg.spin_rpm)), thruster,
                                   t_end=cfg.t_end_s)
-    T = jnp.asarray(best.torque)
+    T = np.asarray(best.torque)
+    magnitude, alpha, elevation = torque_polar_angles(T)
     m = best.evaluation.metrics  # the search's own solve of its answer
     rec = {
         "tilt_deg": list(best.tilt_deg), "direction": list(best.direction),
         "position_m": list(best.position), "torque": list(best.torque),
-        "torque_magnitude": _f(jnp.linalg.norm(T)),
-        "alpha_deg": _f(jnp.degrees(jnp.arctan2(T[1], T[0]))),
-        "elevation_deg": _f(jnp.degrees(jnp.arctan2(T[2], jnp.hypot(T[0], T[1])))),
+        "torque_magnitude": _f(magnitude),
+        "alpha_deg": _f(np.degrees(float(alpha))),
+        "elevation_deg": _f(np.degrees(float(elevation))),
         "motion": best.motion, "dE_max_final": _f(m.dE_max_final),
         "events": {k: _f(getattr(m, k)) for k in
                    ("t_first_min_w1", "w1_first_min", "t_sep", "w1_at_sep", "t_w3_zero",
@@ -373,7 +371,7 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
     rec["burn"] = {
         "nu_max_deg": cfg.nu_max_deg, "found": found, "t_off": _f(bm.t_off) if found else None,
         "propellant_kg": _f(thruster.propellant(bm.t_off)) if found else None,
-        "nu_final_deg": _f(jnp.degrees(bm.nu_final)) if found else None,
+        "nu_final_deg": _f(np.degrees(bm.nu_final)) if found else None,
         "sep_margin": _f(bm.sep_margin) if found else None,
         "spin_rate_x_rpm": _f(bm.w1_at_off * 30 / math.pi) if found else None,
     }
@@ -381,12 +379,9 @@ def _main_steps(craft, omega0, thruster, cfg, log, out_dir, report, figures, nu_
     t_plot = cfg.t_end_s if t_off is None else min(cfg.t_end_s, 1.5 * t_off)
     tr = burn_trajectory(craft, omega0, T, t_off if t_off is not None else cfg.t_end_s,
                          t_end=t_plot)
-    ts, ys = np.asarray(tr["times"]), np.asarray(tr["omegas"])
-    dE = np.asarray(delta_E_max(craft, jnp.asarray(ys)))
-    nu_coast = np.degrees(np.asarray(jax.vmap(lambda y: coast_nutation_angle(craft, y))(
-        jnp.asarray(ys))))
     with _PYPLOT:
-        plt.close(plots.plot_design_trajectory(ts, ys, dE, nu_coast, rec["events"],
+        plt.close(plots.plot_design_trajectory(tr["times"], tr["omegas"], tr["dE_max"],
+                                               tr["coast_nutation_deg"], rec["events"],
                                                t_off=t_off, nu_max_deg=cfg.nu_max_deg,
                                                dE_max_final=rec["dE_max_final"],
                                                path=os.path.join(out_dir, "trajectory.png")))
@@ -436,7 +431,6 @@ def _robustness(craft, omega0, thruster, best, cfg, log, recommended_mc):
     least mean dE_max(inf) over the fast samples. Both tilts are then judged over
     ``cfg.mc_samples`` independent samples (seed ``cfg.seed``), so the search's choice is
     not judged on the samples it was chosen on."""
-    import jax.numpy as jnp
 
     from ..design.robust import robust_thruster
     from ..recovery.classify import MOTION_NAMES
@@ -452,9 +446,8 @@ def _robustness(craft, omega0, thruster, best, cfg, log, recommended_mc):
     robust = None
     if res["robust"] is not None:
         pt, nom = res["robust"], res["nominal"]
-        x = jnp.asarray(pt.x)
         robust = {"tilt_deg": pt.x.tolist(),
-                  "direction": _vec(thruster.direction(jnp.deg2rad(x))),
+                  "direction": _vec(thruster.direction(np.deg2rad(np.asarray(pt.x)))),
                   "torque": _vec(nom.torque),
                   "dE_nominal": _f(nom.dE_max_final), "motion_nominal": MOTION_NAMES[int(nom.code)],
                   "dE_mean_fast": _f(pt.objective), "fast_fraction": float(pt.fraction)}
@@ -502,12 +495,11 @@ def _mc_judge(craft, thruster, tilt, cfg):
     ``cfg.seed``: every candidate under the same samples; design.monte_carlo: inertias,
     nutation amplitude and phase, thrust error and misalignment) with the batch engine's
     converged residuals. Returns (JSON dict, the samples' spec)."""
-    import jax.numpy as jnp
 
     from ..design.monte_carlo import monte_carlo
 
     samples = _mc_samples(craft, cfg, cfg.mc_samples, cfg.seed)
-    d = np.asarray(thruster.direction(jnp.deg2rad(jnp.asarray(tilt, dtype=float))))
+    d = np.asarray(thruster.direction(np.deg2rad(np.asarray(tilt, dtype=float))))
     r = monte_carlo(samples, np.asarray(thruster.position), float(thruster.force), d,
                     t_end=cfg.t_end_s)
     return dict(r.to_json(), tilt_deg=[float(v) for v in tilt]), samples.spec

@@ -78,9 +78,9 @@ class AdamOptions:
 
     def hyper(self) -> jax.Array:
         """(learning_rate, decay, end_value, jump) as one array (traced by the step)."""
-        return jnp.asarray([self.learning_rate, self.decay, self.end_value,
-                            0.0 if self.jump is None else self.jump],
-                           dtype=jnp.result_type(float))
+        return programs.device_array([self.learning_rate, self.decay, self.end_value,
+                                      0.0 if self.jump is None else self.jump],
+                                     jnp.result_type(float))
 
     def step_size(self, n: int) -> float:
         """The scheduled step size after ``n`` steps [x units]."""
@@ -164,26 +164,25 @@ def _step(loss, project, guarded, hyper, x, state, lanes, data, scale, best_x, b
     return x_new, new_state, scale, best_x, best_v, val, aux
 
 
-@eqx.filter_jit
-def _project_all(project, x, lanes, data):
-    return jax.vmap(project, in_axes=(0, 0, None))(x, lanes, data)
-
-
 def _first_step_inputs(project, x0, lanes, data, opts, projected=True):
     """(hyper, x, state, lanes, scale, best_x, best_v) of the first step from starts x0
     (projected onto the feasible set unless ``projected`` is False)."""
-    x = jnp.asarray(x0, dtype=jnp.result_type(float))
+    x = np.asarray(x0, dtype=jnp.result_type(float))
     if x.ndim != 2:
         raise ValueError(f"starts must have shape (n, p), got {x.shape}")
-    n_lanes = x.shape[0]
     if lanes is None:  # vmap needs an axis: one dummy entry per lane
-        lanes = jnp.zeros((n_lanes,))
-    hyper = opts.hyper()
+        lanes = np.zeros((x.shape[0],), dtype=x.dtype)
+    return _start(project, projected, opts.hyper(), x, lanes, data)
+
+
+@eqx.filter_jit  # one program (as eager operations: one program each, 20-40 ms apiece)
+def _start(project, projected, hyper, x, lanes, data):
     state = jax.vmap(_optimizer(hyper).init)(x)
     if projected:
-        x = _project_all(project, x, lanes, data)
-    scale = jnp.ones(n_lanes, x.dtype)
-    return hyper, x, state, lanes, scale, x, jnp.full(n_lanes, jnp.inf, x.dtype)
+        x = jax.vmap(project, in_axes=(0, 0, None))(x, lanes, data)
+    n_lanes = x.shape[0]
+    return (hyper, x, state, lanes, jnp.ones(n_lanes, x.dtype), x,
+            jnp.full(n_lanes, jnp.inf, x.dtype))
 
 
 def prefetch_step(loss: Callable, x0, project: Callable, lanes=None, data=None, *,

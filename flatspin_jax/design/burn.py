@@ -45,6 +45,7 @@ import numpy as np
 
 from ..physics.body import Spacecraft, coast_nutation_angle, delta_E_max, delta_E_sep, h_squared
 from ..physics.torque import G0, Face, Thruster
+from ..programs import device_array
 from ..recovery.attitude import simulate_attitude
 from ..recovery.evaluate import EVALUATION_OPTIONS, as_inertia, map_padded
 from ..recovery.events import find_event
@@ -153,7 +154,9 @@ def burn_trajectory(craft: Spacecraft, omega0, torque, t_off, *, t_end, n: int =
     of :func:`flatspin_jax.recovery.attitude.simulate_attitude` (split at the cut-off).
 
     Returns times (n,) [s], omegas (n, 3) [rad/s], dE_max (n,) [N m], nutation_x_deg (n,)
-    (angle between H and the x axis, either end), t_off, torque.
+    (angle between H and the x axis, either end), coast_nutation_deg (n,) (the final
+    nutation of a cut-off at each time, :func:`~flatspin_jax.physics.body.coast_nutation_angle`),
+    t_off, torque.
     """
     check_count("n", n, 2)
     t_off, t_end = float(t_off), float(t_end)
@@ -161,17 +164,23 @@ def burn_trajectory(craft: Spacecraft, omega0, torque, t_off, *, t_end, n: int =
         raise ValueError(f"need 0 < t_off <= t_end (finite) [s], got t_off={t_off}, "
                          f"t_end={t_end}")
     opts = DEFAULT_OPTIONS if options is None else options
-    T = jnp.asarray(torque, dtype=jnp.result_type(float))
+    T = device_array(torque, jnp.result_type(float))
     att = simulate_attitude(craft, omega0, T, t_end=t_end, n=n, torque_off=t_off,
                             options=opts)
     if not bool(att.ok):
         raise ValueError("the solver failed (raise options.max_steps?)")
     ts, w = np.asarray(att.ts), np.asarray(att.omegas)
+    h2, dE, coast = (np.asarray(v) for v in _trajectory_measures(craft, att.omegas))
     A = float(craft.A)
-    h = np.sqrt(np.asarray(h_squared(craft, jnp.asarray(w))))
-    nut = np.degrees(np.arccos(np.clip(A * np.abs(w[:, 0]) / h, 0.0, 1.0)))
-    return dict(times=ts, omegas=w, dE_max=np.asarray(delta_E_max(craft, jnp.asarray(w))),
-                nutation_x_deg=nut, t_off=t_off, torque=np.asarray(T))
+    nut = np.degrees(np.arccos(np.clip(A * np.abs(w[:, 0]) / np.sqrt(h2), 0.0, 1.0)))
+    return dict(times=ts, omegas=w, dE_max=dE, nutation_x_deg=nut,
+                coast_nutation_deg=np.degrees(coast), t_off=t_off, torque=np.asarray(T))
+
+
+@jax.jit  # one program for the three (as eager jnp operations: one program each)
+def _trajectory_measures(craft, w):
+    """(H^2, dE_max, coast nutation [rad]) at the samples w (n, 3) [rad/s]."""
+    return h_squared(craft, w), delta_E_max(craft, w), coast_nutation_angle(craft, w)
 
 
 class BurnResult(NamedTuple):
@@ -290,9 +299,9 @@ def burn_search(
     f = jnp.result_type(float)
 
     def loss_data(t_ref):
-        return {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": w0,
-                "nu_max": jnp.asarray(nu_max, f), "t_end": jnp.asarray(t_end, f),
-                "placement": place, "t_ref": jnp.asarray(t_ref, f)}
+        return {"inertia": device_array(as_inertia(craft), f), "omega0": w0,
+                "nu_max": device_array(nu_max, f), "t_end": device_array(t_end, f),
+                "placement": place, "t_ref": device_array(t_ref, f)}
 
     options = AdamOptions(learning_rate=learning_rate, max_steps=max_steps, tol=tol_deg,
                           jump=_JUMP)

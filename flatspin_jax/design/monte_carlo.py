@@ -237,15 +237,13 @@ def monte_carlo(samples: MonteCarloSamples, position, force, direction, *,
     16 t_end) to ``rtol`` relative (default :data:`MC_RTOL`) or 1e-4 N m."""
     import time
 
-    import jax.numpy as jnp
-
     from ..batch.taylor import residual_batch
     from ..recovery.classify import FAST_RECOVERY, SLOW_RECOVERY
 
     t_end = float(t_end)
     t_cap = 16.0 * t_end if t_cap is None else float(t_cap)
     torques = sample_torques(position, force, direction, samples)
-    batch = Spacecraft(*(jnp.asarray(samples.inertia[:, j]) for j in range(3)))
+    batch = Spacecraft(*(samples.inertia[:, j] for j in range(3)))
     t0 = time.perf_counter()
     res = residual_batch(batch, samples.omega0, torques, t_end=t_end, t_cap=t_cap,
                          crossing_by=t_end, rtol=rtol)

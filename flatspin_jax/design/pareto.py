@@ -28,6 +28,7 @@ import numpy as np
 from ..physics.body import Spacecraft
 from ..physics.torque import polar_torque
 from ..recovery.classify import MOTION_NAMES
+from ..recovery.evaluate import as_inertia
 from .residual import check_alpha_grid, check_state, polar_metrics, polar_optima
 
 __all__ = ["ParetoResult", "pareto_front", "non_dominated", "polar_metrics"]
@@ -158,7 +159,7 @@ def pareto_front(
     if np.any(np.diff(mags) == 0):
         raise ValueError("magnitudes must be distinct")
 
-    inertia = np.asarray(craft.inertia, float)
+    inertia = as_inertia(craft)
     w0n = np.asarray(w0)
     m = len(mags)
     r = polar_optima(inertia, w0n, mags, objectives=(0, 1), n_alpha=n_alpha,

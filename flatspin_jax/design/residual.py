@@ -51,6 +51,7 @@ import numpy as np
 from ..batch.grid import grid_evaluation
 from ..physics.body import Spacecraft
 from ..physics.torque import polar_torque
+from ..programs import device_array
 from ..recovery.classify import FAST_RECOVERY, MOTION_NAMES
 from ..recovery.evaluate import as_inertia
 from ..recovery.events import recovery_metrics
@@ -110,7 +111,7 @@ def check_alpha_grid(alpha_range_deg, n_alpha) -> tuple[float, float]:
 def check_state(omega0) -> jax.Array:
     """``omega0`` [rad/s] as a (3,) array of the default float type; ValueError on
     another shape."""
-    w0 = jnp.asarray(omega0, dtype=jnp.result_type(float))
+    w0 = device_array(omega0, jnp.result_type(float))
     if w0.shape != (3,):
         raise ValueError(f"omega0 needs 3 components [rad/s], got shape {w0.shape}")
     return w0
@@ -141,8 +142,8 @@ def polar_loss(x, lane, data):
 def polar_data(craft, omega0, t_end) -> dict:
     """The shared ``data`` of :func:`polar_loss`."""
     f = jnp.result_type(float)
-    return {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": jnp.asarray(omega0, f),
-            "t_end": jnp.asarray(t_end, f)}
+    return {"inertia": device_array(as_inertia(craft), f), "omega0": device_array(omega0, f),
+            "t_end": device_array(t_end, f)}
 
 
 def runs(mask) -> list[tuple[int, int]]:

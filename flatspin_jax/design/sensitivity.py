@@ -138,8 +138,9 @@ def sensitivity_table(craft: Spacecraft, Omega0, torque, *, t_end: float = 200.0
         raise ValueError(f"Omega0 must be a positive spin rate [rad/s], got {Omega0!r}")
     theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0), *T])
     # compiled through flatspin_jax.programs (jit, or a program a command keeps on disk)
-    ts_val, ts_jac, y, jac = programs.call("jacobians", _jacobians, jnp.asarray(theta),
-                                           jnp.asarray(float(t_end)))
+    ts_val, ts_jac, y, jac = programs.call("jacobians", _jacobians,
+                                           programs.device_array(theta),
+                                           programs.device_array(float(t_end)))
     ts_jac, y, jac = np.asarray(ts_jac), np.asarray(y), np.asarray(jac)
 
     mag = float(np.linalg.norm(T))
@@ -298,8 +299,9 @@ def _thruster_args(craft, Omega0, thruster, tilt, t_end):
     theta = np.array([float(craft.A), float(craft.B), float(craft.C), float(Omega0),
                       float(thruster.force), *np.asarray(tilt, np.float64).ravel(),
                       *np.asarray(thruster.position, np.float64)])
-    return (jnp.asarray(theta), jnp.asarray(thruster.nominal_direction, dtype=jnp.float64),
-            jnp.asarray(float(t_end)))
+    return (programs.device_array(theta),
+            programs.device_array(thruster.nominal_direction, jnp.float64),
+            programs.device_array(float(t_end)))
 
 
 def prefetch_thruster_sensitivity(craft: Spacecraft, Omega0, thruster: Thruster, *,

@@ -65,6 +65,7 @@ import numpy as np
 from ..batch.grid import GridEvaluation, grid_evaluation
 from ..physics.body import Spacecraft
 from ..physics.torque import Face, Thruster, project_to_cone
+from ..programs import device_array
 from ..recovery.classify import MOTION_NAMES
 from ..recovery.evaluate import Evaluation, as_inertia, evaluation_with_margins, margin_outputs
 from ..recovery.margins import recovery_margins
@@ -119,8 +120,8 @@ def check_inputs(craft, omega0, thruster, face, t_end):
         raise ValueError(f"thruster must be a Thruster, got {type(thruster).__name__}")
     if face is not None and not isinstance(face, Face):
         raise ValueError(f"face must be a Face or None, got {type(face).__name__}")
-    w0 = jnp.asarray(omega0, dtype=jnp.result_type(float))
-    if w0.shape != (3,) or not bool(jnp.all(jnp.isfinite(w0))):
+    w0 = device_array(omega0, jnp.result_type(float))
+    if w0.shape != (3,) or not bool(np.all(np.isfinite(np.asarray(w0)))):
         raise ValueError(f"omega0 needs 3 finite components [rad/s], got {np.asarray(w0)}")
     if not (isinstance(t_end, (int, float)) and math.isfinite(t_end) and t_end > 0):
         raise ValueError(f"t_end must be a positive number [s], got {t_end!r}")
@@ -188,10 +189,10 @@ class Placement(eqx.Module):
         c = cone_deg(thruster)
         ref = c if c > 0 else 10.0
         self.thruster, self.face = thruster, face
-        self.cone = jnp.asarray(c)
+        self.cone = device_array(c)  # host values placed without a program each
         if face is None:
-            self.scale = jnp.zeros(2)
-            self.start_uv = jnp.zeros(2)
+            self.scale = device_array(np.zeros(2))
+            self.start_uv = device_array(np.zeros(2))
         else:
             self.scale = face.half_size / ref
             # The grid sits at the thruster's own position projected onto the face.
@@ -245,12 +246,12 @@ def answer_fields(thruster: Thruster, placement: Placement, x_best, x0, run) -> 
     """The fields a cone search's result reports of its answer ``x_best`` (p,) and of the
     Adam ``run`` from the starts ``x0`` (n, p): tilt_deg, direction, position [m], uv_m
     [m] (None without a face), converged, steps, starts_deg, finals_deg (tilts in deg)."""
-    xb = jnp.asarray(x_best)
+    xb = np.asarray(x_best)
     uv = placement.uv(xb)
     return dict(
         tilt_deg=(float(x_best[0]), float(x_best[1])),
-        direction=tuple(float(v) for v in thruster.direction(jnp.deg2rad(xb[:2]))),
-        position=tuple(float(v) for v in placement.position(xb)),
+        direction=tuple(float(v) for v in np.asarray(thruster.direction(np.deg2rad(xb[:2])))),
+        position=tuple(float(v) for v in np.asarray(placement.position(xb))),
         uv_m=None if uv is None else (float(uv[0]), float(uv[1])),
         converged=bool(run.converged),
         steps=int(run.steps),
@@ -276,7 +277,7 @@ def _placement_rows(placement: Placement, xs):
     n = x.shape[0]
     pad = -n % 1024
     x = np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) if pad else x
-    T, d = _torques_and_directions(placement, jnp.asarray(x, jnp.result_type(float)))
+    T, d = _torques_and_directions(placement, device_array(x, jnp.result_type(float)))
     return np.asarray(T)[:n], np.asarray(d)[:n]
 
 
@@ -439,14 +440,14 @@ def thruster_search(
     place, c, pts, xs = search_grid(thruster, face, n_grid)
     f = jnp.result_type(float)
     # The scale of w1': the nominal direction's |T| at the grid's position, over A.
-    m_ref = float(jnp.linalg.norm(thruster.torque(position=place.position(jnp.asarray(xs[0])))
-                                  )) / float(craft.A)
+    m_ref = float(np.linalg.norm(np.asarray(thruster.torque(position=place.position(xs[0])))
+                                 )) / float(craft.A)
 
     def loss_data(dE_ref):
-        return {"inertia": jnp.asarray(as_inertia(craft), f), "omega0": w0,
-                "t_end": jnp.asarray(t_end, f), "placement": place,
-                "dE_ref": jnp.asarray(dE_ref, f), "m_ref": jnp.asarray(m_ref, f),
-                "delta": jnp.asarray(_PENALTY_BUFFER * m_ref, f)}
+        return {"inertia": device_array(as_inertia(craft), f), "omega0": w0,
+                "t_end": device_array(t_end, f), "placement": place,
+                "dE_ref": device_array(dE_ref, f), "m_ref": device_array(m_ref, f),
+                "delta": device_array(_PENALTY_BUFFER * m_ref, f)}
 
     options = AdamOptions(learning_rate=learning_rate, decay=decay, max_steps=max_steps,
                           tol=tol_deg)

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ..programs import device_array
 from .units import PAPER_INERTIA
 
 __all__ = [
@@ -45,11 +46,10 @@ def _as_float(x):
         raise ValueError(f"inertia must be a real number [kg m^2], got {x!r}")
     if isinstance(x, (int, float)):
         # Strongly typed: Python and numpy floats then share one compiled function.
-        return jnp.asarray(x, dtype=jnp.result_type(float))
+        return device_array(x, jnp.result_type(float))
     try:
-        # numpy arrays by device_put: jnp.asarray compiles a small program per shape
-        # (jax 0.10), one for every batch size of the engine's grids.
-        x = jax.device_put(x) if isinstance(x, (np.ndarray, np.generic)) else jnp.asarray(x)
+        # numpy arrays placed, not converted by a program (programs.device_array)
+        x = device_array(x) if isinstance(x, (np.ndarray, np.generic)) else jnp.asarray(x)
     except TypeError as err:
         raise ValueError(f"inertia must be a real number [kg m^2], got {x!r}") from err
     if x.dtype == bool or not jnp.issubdtype(x.dtype, jnp.number):

@@ -13,8 +13,10 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from ..programs import device_array
 from .body import Spacecraft
 from .units import rpm_to_rad_s
 
@@ -51,12 +53,19 @@ def flat_spin(*, spin_rpm: float | None = None, spin_rad_s=None, axis: int = +1)
         raise ValueError(f"axis must be +1 or -1, got {axis}")
     if spin_rpm is not None:
         _check_rate("spin_rpm", spin_rpm)
-        rate = rpm_to_rad_s(jnp.asarray(spin_rpm, dtype=jnp.result_type(float)))
+        rate = rpm_to_rad_s(spin_rpm)
     else:
         _check_rate("spin_rad_s", spin_rad_s)
-        rate = jnp.asarray(spin_rad_s, dtype=jnp.result_type(float))
-    zero = jnp.zeros_like(rate)
-    return jnp.stack([zero, zero, axis * rate])
+        rate = spin_rad_s
+    f = jnp.result_type(float)
+    if isinstance(rate, jax.core.Tracer):
+        rate = jnp.asarray(rate, dtype=f)
+        zero = jnp.zeros_like(rate)
+        return jnp.stack([zero, zero, axis * rate])
+    # host values in numpy (programs.device_array: no compiled program per operation)
+    rate = np.asarray(rate, dtype=f)
+    zero = np.zeros_like(rate)
+    return device_array(np.stack([zero, zero, axis * rate]))
 
 
 def nutated_state(craft: Spacecraft, H0, nu, phase) -> Array:

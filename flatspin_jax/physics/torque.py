@@ -12,11 +12,15 @@ mounting cone around a nominal direction, its position optionally on a :class:`F
 
 from __future__ import annotations
 
+import math
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike
 
+from ..programs import device_array
 from .units import G0
 
 __all__ = ["constant_torque", "polar_torque", "torque_polar_angles", "G0", "cone_basis",
@@ -37,6 +41,7 @@ def constant_torque(T: ArrayLike) -> Array:
     return t
 
 
+@jax.jit  # called eagerly too: one compiled program, not one per operation
 def polar_torque(magnitude, alpha, elevation=0.0) -> Array:
     """T = |T| (cos e cos a, cos e sin a, sin e) [N m]; angles in rad (001 Table 2 for e = 0)."""
     m = jnp.asarray(magnitude)
@@ -44,6 +49,7 @@ def polar_torque(magnitude, alpha, elevation=0.0) -> Array:
     return jnp.stack([m * ce * jnp.cos(alpha), m * ce * jnp.sin(alpha), m * jnp.sin(elevation)])
 
 
+@jax.jit  # called eagerly too: one compiled program, not one per operation
 def torque_polar_angles(T: ArrayLike):
     """Inverse of :func:`polar_torque`: (|T| [N m], alpha [rad], elevation [rad])."""
     t = jnp.asarray(T)
@@ -73,6 +79,7 @@ def cone_basis(nominal: ArrayLike):
     return e1, jnp.cross(n, e1)
 
 
+@jax.jit  # called eagerly too: one compiled program, not one per operation
 def tilted_direction(nominal: ArrayLike, tilt: ArrayLike) -> Array:
     """Unit thrust direction tilted from ``nominal`` by tilt = (a, b) [rad] (a 2-vector).
 
@@ -100,11 +107,17 @@ def project_to_cone(tilt: ArrayLike, half_angle) -> Array:
     return t * jnp.minimum(1.0, half_angle / r)
 
 
+@jax.jit  # called eagerly too: one compiled program, not one per operation
 def thruster_torque(position: ArrayLike, force, direction: ArrayLike) -> Array:
     """T = r x F d [N m]: a thruster at body position r [m] pushing with F [N] along the
     unit direction d (the reaction on the spacecraft, body frame)."""
     r = jnp.asarray(position, dtype=jnp.result_type(float))
     return jnp.cross(r, jnp.asarray(force) * jnp.asarray(direction, dtype=r.dtype))
+
+
+@jax.jit  # called eagerly too: one compiled program, not one per operation
+def _propellant(force, isp, t_on):
+    return force / (isp * G0) * t_on
 
 
 class Thruster(eqx.Module):
@@ -126,20 +139,24 @@ class Thruster(eqx.Module):
     def __init__(self, position, force, nominal_direction, cone_half_angle_deg=30.0,
                  isp=220.0):
         f = jnp.result_type(float)
-        self.position = jnp.asarray(position, dtype=f)
-        self.force = jnp.asarray(force, dtype=f)
-        d = jnp.asarray(nominal_direction, dtype=f)
+        # Host values are converted in numpy (programs.device_array: no compiled program
+        # per operation), traced ones by jnp.
+        self.position = device_array(position, f)
+        self.force = device_array(force, f)
+        d = device_array(nominal_direction, f)
         if d.shape != (3,):
             raise ValueError(f"nominal_direction needs 3 components, got shape {d.shape}")
-        concrete = not isinstance(d, jax.core.Tracer)
-        if concrete:
-            norm = float(jnp.linalg.norm(d))
+        if not isinstance(d, jax.core.Tracer):
+            host = np.asarray(d)
+            norm = float(np.linalg.norm(host))
             if not (norm > 0 and norm == norm):
                 raise ValueError(f"nominal_direction must be a nonzero vector, got {d.tolist()}")
-            d = d / norm
+            d = device_array(host / norm, f)
         self.nominal_direction = d
-        self.cone_half_angle = jnp.deg2rad(jnp.asarray(cone_half_angle_deg, dtype=f))
-        self.isp = jnp.asarray(isp, dtype=f)
+        cone = device_array(cone_half_angle_deg, f)
+        self.cone_half_angle = (jnp.deg2rad(cone) if isinstance(cone, jax.core.Tracer)
+                                else device_array(np.deg2rad(np.asarray(cone)), f))
+        self.isp = device_array(isp, f)
 
     def __check_init__(self):
         if self.position.shape != (3,):
@@ -148,15 +165,16 @@ class Thruster(eqx.Module):
         leaves = (self.position, self.force, self.cone_half_angle, self.isp)
         if any(isinstance(x, jax.core.Tracer) for x in leaves):
             return
-        if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
+        # checked in numpy: the same values, no compiled program per check
+        if not all(bool(np.all(np.isfinite(np.asarray(x)))) for x in leaves):
             raise ValueError("thruster position, force, cone and Isp must be finite")
-        if not float(jnp.linalg.norm(self.position)) > 0:
+        if not float(np.linalg.norm(np.asarray(self.position))) > 0:
             raise ValueError("thruster position must be off the centre of mass (|r| > 0 m)")
         if not float(self.force) > 0:
             raise ValueError(f"thruster force must be positive [N], got {float(self.force)}")
         if not 0.0 <= float(self.cone_half_angle) < jnp.pi / 2:
             raise ValueError("mounting cone half-angle must be in [0, 90) deg, got "
-                             f"{float(jnp.rad2deg(self.cone_half_angle))}")
+                             f"{math.degrees(float(self.cone_half_angle))}")
         if not float(self.isp) > 0:
             raise ValueError(f"specific impulse must be positive [s], got {float(self.isp)}")
 
@@ -171,11 +189,11 @@ class Thruster(eqx.Module):
 
     def mass_flow(self) -> Array:
         """Propellant mass flow F / (Isp g0) [kg/s]."""
-        return self.force / (self.isp * G0)
+        return _propellant(self.force, self.isp, 1.0)
 
     def propellant(self, t_on) -> Array:
         """Propellant mass m = F t_on / (Isp g0) [kg] for a burn of ``t_on`` [s]."""
-        return self.mass_flow() * t_on
+        return _propellant(self.force, self.isp, t_on)
 
 
 class Face(eqx.Module):

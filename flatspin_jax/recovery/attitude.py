@@ -85,13 +85,14 @@ def simulate_attitude(craft: Spacecraft, omega0: ArrayLike, torque: ArrayLike, *
     body axes = inertial axes at t = 0) under the body-fixed ``torque`` [N m], sampled at
     ``n`` equally spaced times on [0, ``t_end``] s. ``torque_off`` [s]: the thruster cut-off
     (torque-free after it; default never)."""
-    w0 = jnp.asarray(omega0, dtype=jnp.result_type(float))
+    # host values placed without a program per conversion (programs.device_array)
+    w0 = programs.device_array(omega0, jnp.result_type(float))
     if w0.shape != (3,):
         raise ValueError(f"omega0 needs 3 components [rad/s], got shape {w0.shape}")
-    T = jnp.asarray(torque, dtype=w0.dtype)
+    T = programs.device_array(torque, w0.dtype)
     if T.shape != (3,):
         raise ValueError(f"torque needs 3 components [N m], got shape {T.shape}")
-    q = jnp.array([1.0, 0.0, 0.0, 0.0], w0.dtype) if q0 is None else jnp.asarray(q0, w0.dtype)
+    q = programs.device_array([1.0, 0.0, 0.0, 0.0] if q0 is None else q0, w0.dtype)
     if q.shape != (4,):
         raise ValueError(f"q0 needs 4 components (scalar first), got shape {q.shape}")
     if not isinstance(n, int) or n < 2:
@@ -101,8 +102,8 @@ def simulate_attitude(craft: Spacecraft, omega0: ArrayLike, torque: ArrayLike, *
     # Through the program store (flatspin_jax/programs.py): a command reads the traced
     # and lowered solve from its folder instead of tracing it again (0.9 -> 0.3 s in a
     # warm `flatspin design`, measured); a library call jits it as before.
-    fields = programs.call("attitude", _simulate_attitude, craft, w0, T,
-                           q / jnp.linalg.norm(q), t_end, t_off, n, options)
+    fields = programs.call("attitude", _simulate_attitude, craft, w0, T, q, t_end, t_off, n,
+                           options)
     return AttitudeTrajectory(*fields)
 
 
@@ -110,6 +111,7 @@ def _simulate_attitude(craft, w0, T, q, t_end, t_off, n, options):
     """The fields of :class:`AttitudeTrajectory`, in order (a tuple: a program's output
     must survive pickling to be kept, flatspin_jax/programs.py)."""
     dtype = w0.dtype
+    q = q / jnp.linalg.norm(q)  # the attitude quaternion of q0 (any nonzero length)
     inertia = craft.inertia.astype(dtype)
     rtol, atol = options.tolerances(dtype)
     ts = jnp.linspace(0.0, 1.0, n, dtype=dtype) * t_end

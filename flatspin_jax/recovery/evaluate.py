@@ -137,7 +137,8 @@ def map_padded(kernel: Callable, batched, *shared):
     leaves = [np.concatenate([v, np.repeat(v[:1], pad, axis=0)]) for v in leaves]
     outs = []
     for s in range(0, n + pad, size):
-        chunk = jax.tree.unflatten(tree, [jnp.asarray(v[s:s + size]) for v in leaves])
+        chunk = jax.tree.unflatten(tree, [programs.device_array(v[s:s + size])
+                                          for v in leaves])
         outs.append(programs.call(getattr(kernel, "__name__", "kernel"), kernel, chunk,
                                   *shared))
     return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:n], *outs)

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
+from .. import programs
 from ..physics.body import Spacecraft
 from ..physics.dynamics import euler_term
 
@@ -96,7 +97,7 @@ def dynamic_scalar(x):
     """A Python number as a strongly typed array, so that jit treats it as data: a new
     ``t_end`` then reuses the compiled function instead of recompiling."""
     if isinstance(x, (int, float)) and not isinstance(x, bool):
-        return jnp.asarray(x, dtype=jnp.result_type(float))
+        return programs.device_array(x, jnp.result_type(float))
     if isinstance(x, jax.Array) and not isinstance(x, jax.core.Tracer) and x.weak_type:
         return jnp.array(x, dtype=x.dtype)  # explicit dtype drops the weak type
     return x
