@@ -72,8 +72,9 @@ def test_torque_is_numpy_cross_product_and_tilt_is_the_angle(thruster):
         np.testing.assert_allclose(np.asarray(thruster.torque(jnp.deg2rad(jnp.asarray(tilt)))),
                                    T_np, rtol=0, atol=1e-12)
         assert np.linalg.norm(d) == pytest.approx(1.0, abs=1e-14)
-        angle = math.degrees(math.acos(np.clip(d @ n, -1, 1)))
-        assert angle == pytest.approx(math.hypot(*tilt), abs=1e-6)
+        # atan2(|d x n|, d . n): acos(d . n) near 0 turns one ulp of d . n into 1e-6 deg
+        angle = math.degrees(math.atan2(np.linalg.norm(np.cross(d, n)), d @ n))
+        assert angle == pytest.approx(math.hypot(*tilt), abs=1e-9)
     # The symmetric geometry: an in-plane tilt a turns T by +a, out of plane scales |T|.
     T, _ = _numpy_torque(thruster, (-5.8, 0.0))
     assert math.degrees(math.atan2(T[1], T[0])) == pytest.approx(-50.8, abs=1e-9)
