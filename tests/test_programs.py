@@ -275,7 +275,8 @@ def test_device_array_is_jnp_asarray_without_a_program():
              (np.arange(13.0), jnp.float64), (np.arange(6).reshape(2, 3), jnp.float64)]
     for value, dtype in cases:
         got = []
-        assert _compiles(lambda: got.append(programs.device_array(value, dtype))) == 0
+        assert _compiles(lambda g=got, v=value, d=dtype: g.append(
+            programs.device_array(v, d))) == 0
         want = jnp.asarray(value, dtype)
         assert got[0].dtype == want.dtype and got[0].shape == want.shape
         assert not got[0].weak_type and not got[0].committed
