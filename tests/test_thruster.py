@@ -179,3 +179,43 @@ def test_the_answers_evaluation_is_the_reference_solve(result, paper_craft, w0):
     assert math.isnan(float(ev.metrics.t_second_min_w1))  # one w1 minimum: fast
     assert math.isnan(ref.t_second_min_w1) or ref.t_second_min_w1 > ref.t_sep
     assert int(ev.code) == FAST_RECOVERY and bool(ev.fast) and float(ev.fast_margin) > 0
+
+
+def test_mirror_tilts_are_one_problem_solved_once(thruster):
+    from flatspin_jax.design.thruster import (
+        cone_grid,
+        pick_starts,
+        placement_torques,
+        search_grid,
+        solve_distinct,
+        symmetric_axis,
+    )
+
+    for w, n in [(30.0, 11), (30.0, 31), (1.0, 10), (6.0, 11)]:
+        g = symmetric_axis(w, n)
+        assert np.array_equal(g, -g[::-1]) and g[0] == -w and g[-1] == w
+        np.testing.assert_allclose(g, np.linspace(-w, w, n), rtol=0, atol=1e-12 * w)
+    # r || z: r x d ignores d_z, so a tilt (a, b) and its mirror (a, -b) give the same
+    # torque bit for bit (numpy's geometry above: the same in-plane part of d)
+    place, c, pts, xs = search_grid(thruster, None, 11)
+    T = placement_torques(place, xs)
+    mirror = placement_torques(place, xs * np.array([1.0, -1.0]))
+    assert np.array_equal(T, mirror)
+    # ... so each is solved once, with the numbers of solving every row
+    seen = []
+
+    def solve(rows):
+        seen.append(len(rows))
+        return {"norm": np.linalg.norm(rows, axis=1), "rows": rows}
+
+    out = solve_distinct(solve, T)
+    assert seen == [int(np.sum(pts[:, 1] >= 0))]  # the half-disk b >= 0
+    np.testing.assert_array_equal(out["rows"], T)
+    np.testing.assert_array_equal(out["norm"], np.linalg.norm(T, axis=1))
+    # and never two starts of the same problem: the mirror of a pick is skipped
+    values = np.hypot(pts[:, 0] + 6.0, np.abs(pts[:, 1]) - 12.0)  # minima at (-6, +-12)
+    picks = pick_starts(pts, values, 4, 2 * c / 10, torques=T)
+    assert len({tuple(T[i]) for i in picks}) == 4
+    both = pick_starts(pts, values, 2, 2 * c / 10)
+    assert {tuple(pts[i]) for i in both} == {(-6.0, 12.0), (-6.0, -12.0)}
+    assert len(cone_grid(c, 11)) == len(pts)

@@ -60,6 +60,7 @@ from .thruster import (
     placement_torques,
     project_placement,
     search_grid,
+    solve_distinct,
 )
 
 __all__ = ["BurnMetrics", "burn_metrics", "evaluate_burns", "burn_trajectory", "BurnResult",
@@ -243,9 +244,11 @@ def evaluate_burns(craft, omega0, torque, *, nu_max, t_end=200.0, options=None) 
 
 
 def _evaluate(craft, omega0, placement, xs, nu_max, t_end):
-    """Burn metrics and torques at the search vectors xs (N, p)."""
+    """Burn metrics and torques at the search vectors xs (N, p), each distinct torque
+    solved once (thruster.solve_distinct)."""
     T = placement_torques(placement, xs)
-    return evaluate_burns(craft, omega0, T, nu_max=nu_max, t_end=t_end), T
+    return solve_distinct(lambda T: evaluate_burns(craft, omega0, T, nu_max=nu_max,
+                                                   t_end=t_end), T), T
 
 
 @forward_grad
@@ -317,7 +320,7 @@ def burn_search(
                          f"nutation of {nu_max_deg:g} deg within t_end = {t_end:g} s; "
                          "raise nu_max_deg or t_end")
     ig = int(np.argmin(t_grid))
-    starts = pick_starts(pts, t_grid, n_starts, 2 * c / (n_grid - 1))
+    starts = pick_starts(pts, t_grid, n_starts, 2 * c / (n_grid - 1), torques=T_grid)
     x0 = xs[starts]
     run = projected_adam(burn_loss, x0, project_placement, None, loss_data(t_grid[ig]),
                          options=options, progress=progress, label="x", unit="(deg)")

@@ -149,18 +149,37 @@ def cone_deg(thruster: Thruster) -> float:
     return float(np.rad2deg(float(thruster.cone_half_angle)))
 
 
+def symmetric_axis(half_width: float, n: int) -> np.ndarray:
+    """n points from -w to w, evenly spaced and exactly antisymmetric (x[n-1-i] = -x[i]:
+    ``numpy.linspace`` is not, by an ulp, so a tilt b and its mirror -b would give torques
+    that differ in the last bit and be solved twice, :func:`solve_distinct`)."""
+    # rounded to 1e-12 [units of w]: linspace's 13.999999999999998 prints as the 14 it is
+    g = np.round(np.linspace(-half_width, half_width, n), 12)
+    g[n - n // 2:] = -g[:n // 2][::-1]  # the upper half mirrors the lower
+    if n % 2:
+        g[n // 2] = 0.0
+    return g
+
+
 def cone_grid(half_angle_deg: float, n: int) -> np.ndarray:
     """The points (a, b) [deg] of an n x n grid over [-c, c]^2 inside the disk |.| <= c."""
-    g = np.linspace(-half_angle_deg, half_angle_deg, n)
+    g = symmetric_axis(half_angle_deg, n)
     a, b = np.meshgrid(g, g, indexing="ij")
     pts = np.stack([a.ravel(), b.ravel()], axis=1)
     return pts[np.hypot(pts[:, 0], pts[:, 1]) <= half_angle_deg * (1 + 1e-12)]
 
 
-def pick_starts(points: np.ndarray, values: np.ndarray, n: int, spacing: float) -> list[int]:
+def pick_starts(points: np.ndarray, values: np.ndarray, n: int, spacing: float,
+                torques: np.ndarray | None = None) -> list[int]:
     """Indices of up to ``n`` best (least, finite) ``values``, greedily skipping the grid
-    neighbours (within 1.5 ``spacing``) of points already picked, then filling up."""
+    neighbours (within 1.5 ``spacing``) of points already picked, then filling up.
+    ``torques`` (the points' torques [N m]): a point whose torque equals that of a point
+    picked is the same problem and is never picked (with the thruster on the major axis,
+    a tilt (a, b) and its mirror (a, -b) give the same torque: r x d ignores d along r)."""
     order = [int(i) for i in np.argsort(values) if np.isfinite(values[i])]
+    if torques is not None:
+        order = [order[k] for k in sorted(np.unique(torques[order], axis=0,
+                                                    return_index=True)[1])]
     chosen: list[int] = []
     for i in order:
         if len(chosen) == n:
@@ -310,11 +329,31 @@ def final_evaluation(placement: Placement, xs, data, options: AdamOptions,
                                    placement_torques(placement, xs))
 
 
+def solve_distinct(solve, torques: np.ndarray):
+    """``solve(torques)`` (a pytree of arrays with the leading axis N) for the torques
+    (N, 3) [N m], each distinct torque solved once and its results copied to the rows
+    that repeat it bit for bit (mirror-image tilts, :func:`pick_starts`: half of a cone
+    grid when the thruster sits on the major axis). The same numbers as solving every row:
+    a row's results do not depend on the other rows of its batch
+    (tests/test_border.py)."""
+    _, first, inverse = np.unique(torques, axis=0, return_index=True, return_inverse=True)
+    if len(first) == len(torques):
+        return solve(torques)
+    by_first = np.argsort(first)  # the distinct torques in the order of the rows
+    slot = np.empty_like(by_first)
+    slot[by_first] = np.arange(len(first))
+    out = solve(torques[first[by_first]])
+    take = slot[np.ravel(inverse)]
+    return jax.tree.map(lambda v: np.asarray(v)[take], out)
+
+
 def grid_placements(craft, omega0, placement: Placement, xs, t_end) -> GridEvaluation:
     """Class, t_sep and dE_max(inf) at the search vectors xs (N, p) on the Taylor engine
     (:func:`~flatspin_jax.batch.grid.grid_evaluation`: the grids, ~10x faster than the
-    evaluator and not differentiable)."""
-    return grid_evaluation(craft, omega0, placement_torques(placement, xs), t_end=t_end)
+    evaluator and not differentiable), each distinct torque solved once
+    (:func:`solve_distinct`)."""
+    return solve_distinct(lambda T: grid_evaluation(craft, omega0, T, t_end=t_end),
+                          placement_torques(placement, xs))
 
 
 def refine_starts(craft, omega0, placement: Placement, x0, half_width, t_end, *,
@@ -334,7 +373,7 @@ def refine_starts(craft, omega0, placement: Placement, x0, half_width, t_end, *,
     cone = float(placement.cone)
     h = float(half_width)
     for _ in range(levels):
-        off = h * np.linspace(-1.0, 1.0, k)
+        off = symmetric_axis(h, k)  # mirror offsets give mirror torques, bit for bit
         off[k // 2] = 0.0  # the start itself, exactly: a tilt b = 0 (a symmetric optimum) stays 0
         oa, ob = np.meshgrid(off, off, indexing="ij")
         cand = np.repeat(x[:, None, :], k * k, axis=1)
@@ -388,7 +427,7 @@ def cone_landscape(craft: Spacecraft, omega0, thruster: Thruster, *, n: int = 21
     w0 = check_inputs(craft, omega0, thruster, None, t_end)
     check_count("n", n, 2)
     c = cone_deg(thruster)
-    g = np.linspace(-c, c, n)
+    g = symmetric_axis(c, n)
     a, b = np.meshgrid(g, g, indexing="ij")
     xs = np.stack([a.ravel(), b.ravel()], axis=1)
     inside = (np.hypot(a, b) <= c * (1 + 1e-12))
@@ -467,7 +506,7 @@ def thruster_search(
     # Starts at least 1.5 x 6 deg apart on a 30 deg cone (the spacing of an 11 x 11 grid),
     # however fine the grid: distinct basins, not neighbours in one valley.
     spacing = max(2 * c / (n_grid - 1), c / 5)
-    starts = pick_starts(pts, dE_grid, n_starts, spacing)
+    starts = pick_starts(pts, dE_grid, n_starts, spacing, torques=grid.torque)
     x0, v0 = refine_starts(craft, w0, place, xs[starts], 2 * c / (n_grid - 1), t_end)
     if v0.min() < dE_grid[ig]:  # the refined grid point becomes the one to beat
         k = int(np.argmin(v0))
