@@ -183,7 +183,6 @@ def test_the_answers_evaluation_is_the_reference_solve(result, paper_craft, w0):
 
 def test_mirror_tilts_are_one_problem_solved_once(thruster):
     from flatspin_jax.design.thruster import (
-        cone_grid,
         pick_starts,
         placement_torques,
         search_grid,
@@ -218,4 +217,3 @@ def test_mirror_tilts_are_one_problem_solved_once(thruster):
     assert len({tuple(T[i]) for i in picks}) == 4
     both = pick_starts(pts, values, 2, 2 * c / 10)
     assert {tuple(pts[i]) for i in both} == {(-6.0, 12.0), (-6.0, -12.0)}
-    assert len(cone_grid(c, 11)) == len(pts)

@@ -333,17 +333,15 @@ def solve_distinct(solve, torques: np.ndarray):
     """``solve(torques)`` (a pytree of arrays with the leading axis N) for the torques
     (N, 3) [N m], each distinct torque solved once and its results copied to the rows
     that repeat it bit for bit (mirror-image tilts, :func:`pick_starts`: half of a cone
-    grid when the thruster sits on the major axis). The same numbers as solving every row:
-    a row's results do not depend on the other rows of its batch
-    (tests/test_border.py)."""
+    grid when the thruster sits on the major axis). A row's results do not depend on the
+    other rows of its batch (tests/test_border.py checks the class), so these are the
+    numbers of solving every row."""
     _, first, inverse = np.unique(torques, axis=0, return_index=True, return_inverse=True)
     if len(first) == len(torques):
         return solve(torques)
-    by_first = np.argsort(first)  # the distinct torques in the order of the rows
-    slot = np.empty_like(by_first)
-    slot[by_first] = np.arange(len(first))
-    out = solve(torques[first[by_first]])
-    take = slot[np.ravel(inverse)]
+    keep = np.sort(first)  # each distinct torque's first row, in the rows' order
+    out = solve(torques[keep])
+    take = np.searchsorted(keep, first[np.ravel(inverse)])
     return jax.tree.map(lambda v: np.asarray(v)[take], out)
 
 

@@ -57,15 +57,11 @@ def flat_spin(*, spin_rpm: float | None = None, spin_rad_s=None, axis: int = +1)
     else:
         _check_rate("spin_rad_s", spin_rad_s)
         rate = spin_rad_s
-    f = jnp.result_type(float)
-    if isinstance(rate, jax.core.Tracer):
-        rate = jnp.asarray(rate, dtype=f)
-        zero = jnp.zeros_like(rate)
-        return jnp.stack([zero, zero, axis * rate])
     # host values in numpy (programs.device_array: no compiled program per operation)
-    rate = np.asarray(rate, dtype=f)
-    zero = np.zeros_like(rate)
-    return device_array(np.stack([zero, zero, axis * rate]))
+    xp = jnp if isinstance(rate, jax.core.Tracer) else np
+    rate = xp.asarray(rate, dtype=jnp.result_type(float))
+    zero = xp.zeros_like(rate)
+    return device_array(xp.stack([zero, zero, axis * rate]))
 
 
 def nutated_state(craft: Spacecraft, H0, nu, phase) -> Array:
